@@ -31,6 +31,7 @@ from robustlab.report import (
     breaking,
     budgets,
     competence,
+    coverage,
     intervals,
     render,
     summary,
@@ -48,7 +49,7 @@ from robustlab.study.errors import StudyError, os_faults
 
 METHODS = [
     "Unit of replication: the training seed. A cell's 95% interval is Student's t-interval on "
-    "its seed means, chosen by a coverage study (`python -m robustlab.report.intervals`; "
+    "its seed means, chosen by a coverage study (`python -m robustlab.report.coverage`; "
     "{studies} simulated studies per row) over a t-interval, a hierarchical bootstrap and the "
     "percentile bootstrap, on (a) normal seeds, (b) the lab study's REINFORCE b = 50 and b = 20 "
     "seeds, and (c) a 10% failure mixture. What a report prints (the interval, or the seeds' "
@@ -120,7 +121,7 @@ def _methods(reps: int, seed: int, gate: dict) -> list[str]:
 @functools.cache
 def _coverage():
     """The coverage study of the chosen interval (4000 studies per row; about a second)."""
-    return intervals.coverage_table(methods=(intervals.CHOSEN_METHOD,), n_studies=4000)
+    return coverage.coverage_table(methods=(intervals.CHOSEN_METHOD,), n_studies=4000)
 
 
 def slug(name: str) -> str:
