@@ -130,21 +130,40 @@ def prediction_interval(
             "method": "seed range (too few seeds for a prediction interval)",
             "n_seeds": n,
         }
-    half = sps.t.ppf(0.5 + confidence / 2, n - 1) * x.std(ddof=1) * np.sqrt(1 + 1 / n)
+    low, high = _t_prediction(x, 1.0, bounds, confidence)
+    return _interval_result(
+        low,
+        high,
+        f"[{fmt_value(low)}, {fmt_value(high)}]",
+        f"{confidence:.0%} t prediction interval for one new run over {n} seed means"
+        + (f", clipped to [{fmt_value(bounds[0])}, {fmt_value(bounds[1])}]" if bounds else ""),
+        n,
+    )
+
+
+def _t_prediction(
+    x: np.ndarray, new_weight: float, bounds: tuple[float, float] | None, confidence: float
+) -> tuple[float, float]:
+    """``mean ± t_{k-1} · s · sqrt(new_weight + 1/k)`` over the ``k`` values ``x``, clipped to
+    ``bounds``: a prediction for a new value (``new_weight`` 1) or a new mean of ``m`` values
+    (``new_weight`` 1/m)."""
+    k = x.size
+    half = sps.t.ppf(0.5 + confidence / 2, k - 1) * x.std(ddof=1) * np.sqrt(new_weight + 1 / k)
     low, high = float(x.mean() - half), float(x.mean() + half)
     if bounds is not None:
         low, high = max(low, float(bounds[0])), min(high, float(bounds[1]))
+    return low, high
+
+
+def _interval_result(low: float, high: float, text: str, method: str, n_seeds: int) -> dict:
     return {
         "kind": "interval",
         "low": low,
         "high": high,
         "width": high - low,
-        "text": f"[{fmt_value(low)}, {fmt_value(high)}]",
-        "method": (
-            f"{confidence:.0%} t prediction interval for one new run over {n} seed means"
-            + (f", clipped to [{fmt_value(bounds[0])}, {fmt_value(bounds[1])}]" if bounds else "")
-        ),
-        "n_seeds": n,
+        "text": text,
+        "method": method,
+        "n_seeds": n_seeds,
     }
 
 
@@ -168,25 +187,15 @@ def episode_prediction_interval(
             f"episodes: a prediction over episodes needs at least 2 episodes and new_episodes "
             f">= 1, got {x.size} and {new_episodes}"
         )
-    k = x.size
-    half = (
-        sps.t.ppf(0.5 + confidence / 2, k - 1) * x.std(ddof=1) * np.sqrt(1 / new_episodes + 1 / k)
+    low, high = _t_prediction(x, 1 / new_episodes, bounds, confidence)
+    return _interval_result(
+        low,
+        high,
+        f"[{fmt_value(low)}, {fmt_value(high)}] over episodes",
+        f"{confidence:.0%} t prediction interval for a new {new_episodes}-episode test of the "
+        f"one design, over {x.size} episodes",
+        1,
     )
-    low, high = float(x.mean() - half), float(x.mean() + half)
-    if bounds is not None:
-        low, high = max(low, float(bounds[0])), min(high, float(bounds[1]))
-    return {
-        "kind": "interval",
-        "low": low,
-        "high": high,
-        "width": high - low,
-        "text": f"[{fmt_value(low)}, {fmt_value(high)}] over episodes",
-        "method": (
-            f"{confidence:.0%} t prediction interval for a new {new_episodes}-episode test of the "
-            f"one design, over {k} episodes"
-        ),
-        "n_seeds": 1,
-    }
 
 
 def verdict(
