@@ -1,7 +1,8 @@
-"""``python -m benchmarks [NAME ...] [--quick]``: every benchmark, or the named ones.
+"""``python -m benchmarks [NAME ...] [--quick] [--all]``: every quick benchmark, or the named ones.
 
 Prints the machine first, then one JSON line per benchmark row (name, the rates of robustlab
-and of its baseline, their ratio, the goal and whether it is met).
+and of its baseline, their ratio, the goal and whether it is met). The rows in :data:`LONG`
+(``competent_seed``: minutes of training) run only when named or with ``--all``.
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ BENCHMARKS: dict[str, str] = {
     "sb3_overhead": "benchmarks.sb3_overhead",
     "stats": "benchmarks.stats",
     "breaking_point_search": "benchmarks.breaking_point_search",
+    "competent_seed": "benchmarks.competent_seed",
 }
 """Benchmark name -> module with ``main(argv) -> list[dict]``. ``env_step`` also prints
 ``env_vs_gymnasium_vector``; ``eval_grid`` also prints ``lqr_sweep``."""
+
+LONG = frozenset({"competent_seed"})
+"""Benchmarks left out of a plain ``python -m benchmarks`` (they train agents for minutes):
+run them by name, or all of them with ``--all``."""
 
 ALIASES = {"env_vs_gymnasium_vector": "env_step", "lqr_sweep": "eval_grid"}
 
@@ -66,8 +72,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "names", nargs="*", help=f"benchmarks to run (default: all): {', '.join(BENCHMARKS)}"
     )
     parser.add_argument("--quick", action="store_true", help="tiny sizes (for the test suite)")
+    parser.add_argument(
+        "--all", action="store_true", help=f"also the long ones ({', '.join(sorted(LONG))})"
+    )
     args = parser.parse_args(argv)
-    names = [ALIASES.get(n, n) for n in args.names] or list(BENCHMARKS)
+    default = [n for n in BENCHMARKS if args.all or n not in LONG]
+    names = [ALIASES.get(n, n) for n in args.names] or default
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         parser.error(f"unknown benchmark(s) {unknown}; known: {', '.join(BENCHMARKS)}")

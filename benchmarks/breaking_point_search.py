@@ -3,8 +3,9 @@
 Every agent × design seed (LQR and LQG, one design each) is searched on three float factors
 (sensor noise std, action noise std, push force) over the lattice of the range at resolution
 range / 100. ``search``: robustlab's engine (:func:`robustlab.search.search_breaking_points`,
-``points_per_round`` levels a round), each round's probes of one policy evaluated side by side in
-one batched env as ``[[searches]]`` tasks do. ``grid``: all 101 levels of the lattice, evaluated
+``points_per_round`` levels a round), each round's probes of every policy evaluated side by side
+in one batched env (:func:`robustlab.study.evaluate.evaluate_groups`) as ``[[searches]]`` tasks
+do. ``grid``: all 101 levels of the lattice, evaluated
 as the runner evaluates a sweep (levels side by side, ``max_batch`` slots at a time), its
 brackets read by the same bracket function. Both run in this process, timed alternately; the
 brackets must agree (``same_brackets``) for the row to count. Rates are brackets per minute;
@@ -22,8 +23,9 @@ import pandas as pd
 import robustlab  # noqa: F401
 from benchmarks.harness import compare, emit, machine_info, result
 from robustlab.search import bracket_sides, search_breaking_points
+from robustlab.search.bisection import SPLITS
 from robustlab.study.environments import make_envs
-from robustlab.study.evaluate import DEFAULT_MAX_BATCH, evaluate_levels
+from robustlab.study.evaluate import DEFAULT_MAX_BATCH, evaluate_groups, evaluate_levels
 from robustlab.study.spec import EnvSpec
 
 ENV = EnvSpec(id="robustlab/ContinuousCartPole-v1")
@@ -60,24 +62,47 @@ def success_rates(policy, search: str, indices, episodes: int) -> list[float]:
     return rates
 
 
-def search_brackets(policies: dict, searches, episodes: int, points: int) -> dict:
-    """``{(agent, search): (holds, breaks, status, probes)}`` by the search engine."""
+def group_success_rates(policies: dict, search: str, wanted, episodes: int) -> list[float]:
+    """Each ``(agent, level)``'s success rate, every agent's levels side by side in batched
+    envs of at most ``DEFAULT_MAX_BATCH`` slots (as a search round's cells are grouped)."""
+    per_batch = max(1, DEFAULT_MAX_BATCH // episodes)
+    wanted = list(wanted)
+    rates: list[float] = []
+    for start in range(0, len(wanted), per_batch):
+        chunk = wanted[start : start + per_batch]
+        groups = [(policies[_agent(key)], _stack(search, i)) for key, i in chunk]
+        rows = evaluate_groups(groups, partial(make_envs, ENV), episodes, SEED)
+        rates += [float(r["success"].mean()) for r in rows]
+    return rates
+
+
+def _agent(key) -> str:
+    """The agent of an engine key (a one-element tuple, or the bare name)."""
+    return key[0] if isinstance(key, tuple) else key
+
+
+def search_brackets(
+    policies: dict, searches, episodes: int, points: int, split: str = "even"
+) -> dict:
+    """``{(agent, search): (holds, breaks, status, probes)}`` by the search engine, all agents
+    of one search searched together."""
     out = {}
     for search in searches:
-        for agent, policy in policies.items():
 
-            def evaluate(wanted, policy=policy, search=search):
-                return success_rates(policy, search, [lv for _, lv in wanted], episodes)
+        def evaluate(wanted, search=search):
+            return group_success_rates(policies, search, wanted, episodes)
 
-            found = search_breaking_points(
-                [agent], evaluate, low=0, high=STEPS, nominal=0, threshold=THRESHOLD,
-                integer=True, resolution=1, points_per_round=points, key_names=["agent"],
-            ).iloc[0]  # fmt: skip
-            out[agent, search] = (
-                _level(found.holds),
-                _level(found.breaks),
-                found.status,
-                int(found.n_probes),
+        found = search_breaking_points(
+            list(policies), evaluate, low=0, high=STEPS, nominal=0, threshold=THRESHOLD,
+            integer=True, resolution=1, points_per_round=points, key_names=["agent"],
+            split=split,
+        )  # fmt: skip
+        for row in found.itertuples():
+            out[row.agent, search] = (
+                _level(row.holds),
+                _level(row.breaks),
+                row.status,
+                int(row.n_probes),
             )
     return out
 
@@ -114,10 +139,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for the test suite")
     parser.add_argument(
-        "--points", type=int, default=1, help="search levels per round (default 1, a study's)"
+        "--points",
+        type=int,
+        default=3,
+        help="search levels per round (default 3, as studies/limits.toml's searches)",
     )
     parser.add_argument(
         "--episodes", type=int, default=100, help="episodes per level (default 100, as studies)"
+    )
+    parser.add_argument(
+        "--split", choices=SPLITS, default="even", help="how rounds split a bracket (default even)"
     )
     args = parser.parse_args(argv)
     episodes = 10 if args.quick else args.episodes
@@ -135,7 +166,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     start = time.perf_counter()
     ours, base = compare(
-        timed("search", lambda: search_brackets(policies, searches, episodes, args.points)),
+        timed(
+            "search",
+            lambda: search_brackets(policies, searches, episodes, args.points, args.split),
+        ),
         timed("grid", lambda: grid_brackets(policies, searches, episodes)),
         repeats,
         warmup=0 if args.quick else 1,
@@ -159,6 +193,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         grid_levels=STEPS + 1,
         episodes=episodes,
         points_per_round=args.points,
+        split=args.split,
         policies=list(policies),
         wall_s=round(time.perf_counter() - start, 1),
     )

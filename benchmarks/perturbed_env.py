@@ -2,11 +2,15 @@
 batched env unperturbed and against a single-env ``gym.make`` loop with the same wrappers.
 
 Run ``python benchmarks/perturbed_env.py`` (``--quick`` for a tiny smoke run). Prints one JSON
-line per comparison: name, rates (env-steps per second), ratio, goal, met. All variants run in
-one process, interleaved, after a warm-up; each rate is the median of the repeats. Only
-``env.step`` is timed; actions come from a fixed linear state feedback that balances the pole
-(``policy="feedback"``, long episodes as in an evaluation) or uniformly at random
-(``policy="random"``, ~20-step episodes: autoresets in ~5% of the slots at every step).
+line per comparison: name, rates (env-steps per second), ratio, goal, met; the third,
+``perturbed_vs_gymnasium_vector``, sets the perturbed batch against gymnasium's own numpy
+``CartPoleVectorEnv`` unperturbed (discrete actions: the sign of the same policy's). All
+variants run in one process, interleaved, after a warm-up; each rate is the median of the
+repeats. Only ``env.step`` is timed; actions come from a fixed linear state feedback that
+balances the pole (``policy="feedback"``, long episodes as in an evaluation) or uniformly at
+random (``policy="random"``, ~20-step episodes: autoresets in ~5% of the slots at every step).
+The three layers of the perturbed batch run as one fused stack (:mod:`robustlab.wrappers.fused`);
+``ROBUSTLAB_FUSED=0`` in the environment measures them layer by layer instead.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv as GymCartPoleVectorEnv
 
 import robustlab  # noqa: F401  (registers the env ids)
 from robustlab.wrappers import apply_perturbations
@@ -59,6 +64,20 @@ def batched_rate(envs: gym.vector.VectorEnv, steps: int, policy: str, seed: int)
     return steps * envs.num_envs / elapsed
 
 
+def gymnasium_vector_rate(envs: GymCartPoleVectorEnv, steps: int, policy: str, seed: int) -> float:
+    """Env-steps per second of gymnasium's numpy vector env, pushing right where the policy's
+    continuous action is positive (only ``step`` is timed)."""
+    rng = np.random.default_rng(seed)
+    obs, _ = envs.reset(seed=seed)
+    elapsed = 0.0
+    for _ in range(steps):
+        actions = (_actions(obs.astype(np.float32), policy, rng)[:, 0] > 0).astype(np.int64)
+        start = time.perf_counter()
+        obs, *_ = envs.step(actions)
+        elapsed += time.perf_counter() - start
+    return steps * envs.num_envs / elapsed
+
+
 def single_rate(env: gym.Env, steps: int, policy: str, seed: int) -> float:
     """Env-steps per second of a single env stepped in a Python loop (resets included)."""
     rng = np.random.default_rng(seed)
@@ -85,9 +104,13 @@ def measure(
         PERTURBATIONS,
     )
     single = apply_perturbations(gym.make(ENV_ID), PERTURBATIONS)
+    theirs = GymCartPoleVectorEnv(num_envs=num_envs)
     variants["batched_unperturbed"] = lambda s: batched_rate(base, batch_steps, policy, s)
     variants["batched_perturbed"] = lambda s: batched_rate(perturbed, batch_steps, policy, s)
     variants["single_perturbed"] = lambda s: single_rate(single, single_steps, policy, s)
+    variants["gymnasium_vector_unperturbed"] = lambda s: gymnasium_vector_rate(
+        theirs, batch_steps, policy, s
+    )
     for run in variants.values():  # warm-up
         run(0)
     rates: dict[str, list[float]] = {name: [] for name in variants}
@@ -98,9 +121,10 @@ def measure(
 
 
 def report(rates: dict[str, float], policy: str, num_envs: int) -> list[dict]:
-    """The two comparisons, with their goals."""
+    """The three comparisons, with their goals."""
     cost = rates["batched_perturbed"] / rates["batched_unperturbed"]
     speedup = rates["batched_perturbed"] / rates["single_perturbed"]
+    versus = rates["batched_perturbed"] / rates["gymnasium_vector_unperturbed"]
     common = {"policy": policy, "num_envs": num_envs}
     return [
         {
@@ -118,6 +142,17 @@ def report(rates: dict[str, float], policy: str, num_envs: int) -> list[dict]:
             "ratio": speedup,
             "goal": ">= 50",
             "met": speedup >= 50,
+        },
+        {
+            "name": "perturbed_vs_gymnasium_vector",
+            **common,
+            "robustlab_rate": round(rates["batched_perturbed"], 1),
+            "baseline_rate": round(rates["gymnasium_vector_unperturbed"], 1),
+            "unit": "env-steps/s",
+            "rates": {k: rates[k] for k in ("batched_perturbed", "gymnasium_vector_unperturbed")},
+            "ratio": versus,
+            "goal": 1.0,
+            "met": versus >= 1.0,
         },
     ]
 

@@ -1,4 +1,5 @@
-"""The ``robustlab`` command: run | train | eval | report | verify | replay | list | schema.
+"""The ``robustlab`` command: run | train | eval | report | verify | replay | identify | list |
+schema.
 
 Bad input exits 2 and a fault of the surroundings (full disk, read-only folder, ...) exits 1,
 each with one ``robustlab: error: ...`` line and no traceback (``--debug`` shows it).
@@ -14,10 +15,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
+from robustlab.agents.external.files import ExternalPolicyError
 from robustlab.paths import PathEscapeError, UnsafeNameError, check_name, path_inside
+from robustlab.plugins import PluginError
 from robustlab.study.errors import RunFault, StudyError, fault_from_os_error
 
 EXIT_BAD_INPUT = 2
+_BAD_INPUT = (StudyError, UnsafeNameError, PathEscapeError, ExternalPolicyError, PluginError)
+"""The errors that are bad input: one line, exit status 2."""
 EXIT_FAULT = 1
 """A run stopped by a fault (:class:`RunFault`), or ``verify`` found something to recompute."""
 
@@ -130,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--markdown", action="store_true", help="print the Markdown reference instead"
     )
 
+    from robustlab.sysid.command import add_parser as add_identify_parser
+
+    add_identify_parser(sub, common)
+
     listing = sub.add_parser(
         "list", help="list environments, perturbations, agents, studies", parents=common
     )
@@ -151,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with _plain_warnings():
             return _dispatch(args)
-    except (StudyError, UnsafeNameError, PathEscapeError) as error:
+    except _BAD_INPUT as error:
         if args.debug:
             raise
         return _fail(str(error), EXIT_BAD_INPUT)
@@ -188,6 +197,15 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _verify(args)
     if args.command == "replay":
         return _replay(args)
+    if args.command == "identify":
+        from robustlab.sysid.command import IdentifyInputError, run
+
+        try:
+            return run(args)
+        except (IdentifyInputError, ValueError) as error:
+            if args.debug:
+                raise
+            return _fail(str(error), EXIT_BAD_INPUT)
     return _run(args)
 
 
@@ -330,7 +348,10 @@ def _replay(args: argparse.Namespace) -> int:
         candidate=args.candidate,
     )
     m = result.measures
-    outcome = "success" if m["success"] else f"failure ({m['failure']})"
+    if m["success"] is None:
+        outcome = "no success defined for this env"
+    else:
+        outcome = "success" if m["success"] else f"failure ({m['failure']})"
     print(f"replayed: return {m['return']:g}, {m['length']} steps, {outcome}")
     if result.recorded is None:
         print("recorded: no row for this episode in episodes.parquet (nothing to compare)")

@@ -1,4 +1,9 @@
-"""What ``robustlab list`` prints: environments, perturbations and profiles, agents, studies."""
+"""What ``robustlab list`` prints: environments, perturbations and profiles, agents, studies.
+
+Perturbations and agents that installed packages add through entry points (plug-ins,
+:mod:`robustlab.plugins`) are listed with the package they come from; one that fails to load is
+listed with the reason, so that one broken package does not hide the others.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +18,15 @@ def _environments() -> list[str]:
         mode = kwargs["action_mode"]
         action = "Box [-1, 1]" if mode == "continuous" else "Discrete(2)"
         lines.append(f"  {env_id:36s} {action}, force_max {kwargs['force_max']:g} N")
+    from robustlab.envs import TWIN_IDS, TwinParams
+
+    volts = TwinParams().voltage_max
+    for env_id, kwargs in TWIN_IDS.items():
+        preset = kwargs.get("preset", "ideal")
+        lines.append(
+            f"  {env_id:36s} Box [-1, 1], motor voltage ±{volts:g} V (hardware twin, "
+            f"{preset} preset)"
+        )
     return lines
 
 
@@ -21,7 +35,8 @@ def _perturbations() -> list[str]:
 
     lines = []
     for entry in describe_perturbations():
-        lines.append(f"  {entry['name']:14s} [{entry['family']}] {entry['summary']}")
+        origin = f" ({entry['package']})" if entry.get("package") else ""
+        lines.append(f"  {entry['name']:14s} [{entry['family']}] {entry['summary']}{origin}")
         for argument in entry["arguments"]:
             default = argument.get("default")
             doc = argument.get("doc", "")
@@ -44,8 +59,17 @@ def _profiles() -> list[str]:
 
 def _agents() -> list[str]:
     from robustlab.agents import ALGORITHMS
+    from robustlab.plugins import PluginError
 
-    return [f"  {name:10s} {algo.description}" for name, algo in sorted(ALGORITHMS.items())]
+    lines = []
+    for name in sorted(ALGORITHMS):
+        origin = ALGORITHMS.origin(name)
+        try:
+            text = ALGORITHMS[name].description
+        except PluginError as error:
+            text = f"(failed to load: {error})"
+        lines.append(f"  {name:10s} {text}" + (f" ({origin.describe()})" if origin else ""))
+    return lines
 
 
 def _studies(studies_dir: Path) -> list[str]:

@@ -9,6 +9,10 @@ and ``level`` the probed argument and value), read through ``searches.parquet``'
 ``"worst_case"`` rows are the candidates of a worst-case search, read through
 ``worst_cases.parquet``.
 One-factor conditions keep the ``factor``/``level`` columns (two-factor sweeps add
+``factor_2``/``level_2``); they are kept, not migrated. Any number of factors is carried by
+``condition_id``: ``conditions.parquet`` holds one row per condition and factor
+(:data:`CONDITION_COLUMNS`), so a crossed sweep of three factors or a worst case's candidate is
+read by joining on it (its first two factors are also in ``factor``/``level`` and
 ``factor_2``/``level_2``). This module imports nothing (floor 1).
 """
 
@@ -21,6 +25,7 @@ EPISODE_COLUMNS: dict[str, str] = {
     "train_seed": "int64",  # the seed the agent was trained with
     "kind": "string",  # "sweep" (nominal and sweep levels) or "search" (a search's probes)
     "condition": "string",  # "nominal", the sweep's or the search's name, e.g. "sensor_noise"
+    "condition_id": "string",  # the condition's id: its factors in conditions.parquet
     "factor": "string",  # the swept argument, e.g. "std" ("" for nominal)
     "level": "float64",  # its value (NaN for nominal)
     "factor_2": "string",  # second swept argument of a two-factor sweep ("" otherwise)
@@ -28,13 +33,16 @@ EPISODE_COLUMNS: dict[str, str] = {
     "episode": "int64",  # episode index within the cell: the common-random-numbers index
     "return": "float64",  # undiscounted return of the episode (survival steps on the cart-pole)
     "length": "int64",  # steps
-    "success": "bool",  # reached the time limit without terminating
+    "success": "boolean",  # the env's success (cart-poles: reached the time limit); NA: none
     "failure": "string",  # "" on success, else "angle", "position", "non_finite", "terminated"
     "rms_x": "float64",  # RMS cart position over the episode, m
     "rms_x_dot": "float64",  # RMS cart velocity, m/s
     "rms_theta": "float64",  # RMS pole angle, rad
     "rms_theta_dot": "float64",  # RMS pole rate, rad/s
     "effort": "float64",  # RMS force applied, N
+    "deadline_misses": "int64",  # steps a realtime plant stepped late (robustlab.plant); 0 in sim
+    "latency_mean_s": "float64",  # mean measured round trip of a step to the plant, s; NaN in sim
+    "latency_max_s": "float64",  # its largest, s; NaN in sim
 }
 """Column name -> pandas dtype of ``episodes.parquet``."""
 
@@ -48,6 +56,18 @@ CURVE_COLUMNS: dict[str, str] = {
     "return": "float64",  # the episode's return (the training reward, shaped if shaping is on)
 }
 """Column name -> pandas dtype of ``curves.parquet`` (learning curves)."""
+
+CONDITION_COLUMNS: dict[str, str] = {
+    "condition_id": "string",  # the episodes' ``condition_id``
+    "kind": "string",  # "sweep", "search" or "worst_case"
+    "condition": "string",  # the sweep's, search's or worst case's name
+    "position": "int64",  # the factor's place in the condition, from 0
+    "perturbation": "string",  # registry name (or, for a profile sweep, the profile's)
+    "factor": "string",  # the argument set (a dotted path for nested ones; "severity")
+    "value": "float64",  # its value, in the factor's units
+}
+"""Column name -> pandas dtype of ``runs/<study>/conditions.parquet``: one row per condition
+and factor (the nominal condition has no factors, so no rows)."""
 
 NOMINAL = "nominal"
 """The ``condition`` of episodes run on the unperturbed plant."""
@@ -63,9 +83,17 @@ WORST_CASE = "worst_case"
 KINDS: tuple[str, ...] = (SWEEP, SEARCH, WORST_CASE)
 """Every ``kind`` an episodes table holds."""
 
-EPISODE_DEFAULTS: dict[str, str] = {"kind": SWEEP}
+EPISODE_DEFAULTS: dict[str, object] = {
+    "kind": SWEEP,
+    "condition_id": "",
+    "deadline_misses": 0,
+    "latency_mean_s": float("nan"),
+    "latency_max_s": float("nan"),
+}
 """Values of columns that older episodes tables lack: a table written before ``kind`` existed
-holds sweep rows only."""
+holds sweep rows only; one written before ``condition_id`` has no ``conditions.parquet``; one
+written before the plant interface ran in simulation (no deadline missed, no latency
+measured)."""
 
 
 def with_episode_defaults(frame):
@@ -86,6 +114,7 @@ SEARCH_RESULT_COLUMNS: dict[str, str] = {
     "search": "string",  # the search's name (the probes' ``condition``)
     "perturbation": "string",  # registry name of the searched perturbation
     "factor": "string",  # the searched argument (a dotted path for nested ones)
+    "fixed": "string",  # crossed searches: JSON {"<perturbation>.<factor>": value} held; "{}"
     "side": "string",  # "low" (below nominal) or "high" (above it)
     "train_seed": "Int64",  # the training seed; <NA> for a deterministic design (one design)
     "design_seed": "int64",  # the seed the searched policy was built with

@@ -35,3 +35,37 @@ def test_breaking_point_search_runs_quick_and_finds_the_grids_brackets(capsys):
     assert row["robustlab_rate"] > 0 and row["baseline_rate"] > 0
     assert all(b["breaks"] - b["holds"] == 1 for b in row["brackets"]), "range / 100 exact"
     assert all(b["probes"] < row["grid_levels"] for b in row["brackets"])
+
+
+def test_competent_seed_runs_quick_and_counts_time_per_competent_seed(capsys):
+    rows = main(["competent_seed", "--quick"])
+    assert [r["algo"] for r in rows] == ["ppo", "sac"]
+    for row in rows:
+        assert row["name"] == "competent_seed" and row["seeds"] == len(row["per_seed"]) == 2
+        assert row["competent"] == sum(s["competent"] for s in row["per_seed"])
+        assert row["cpu_s_total"] == pytest.approx(sum(s["cpu_s"] for s in row["per_seed"]))
+        if row["competent"] == 0:  # 256 steps do not learn the task: failed seeds cost time
+            assert row["cpu_s_per_competent_seed"] == float("inf") and not row["met"]
+        assert all(0.0 <= s["nominal_success"] <= 1.0 for s in row["per_seed"])
+
+
+def test_long_benchmarks_run_only_when_named_or_with_all(monkeypatch):
+    import types
+
+    import benchmarks.__main__ as entry
+
+    imported = []
+
+    def fake_import(module):
+        imported.append(module)
+        return types.SimpleNamespace(main=lambda argv: [])
+
+    monkeypatch.setattr(entry.importlib, "import_module", fake_import)
+    entry.main([])
+    assert "benchmarks.competent_seed" not in imported and len(imported) == len(BENCHMARKS) - 1
+    imported.clear()
+    entry.main(["--all"])
+    assert len(imported) == len(BENCHMARKS)
+    imported.clear()
+    entry.main(["competent_seed"])
+    assert imported == ["benchmarks.competent_seed"]

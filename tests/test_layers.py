@@ -22,11 +22,13 @@ FLOORS: dict[str, int] = {
     "robustlab.config": 1,
     "robustlab.results": 1,
     "robustlab.paths": 1,
+    "robustlab.plugins": 1,  # entry-point registries: imports no robustlab module
     "robustlab.envs": 2,
     "robustlab.wrappers": 3,
     "robustlab.agents": 3,
     "robustlab.search": 4,
-    "robustlab.sysid": 4,  # planned
+    "robustlab.sysid": 4,  # identification: excites envs, designs its LQR with agents
+    "robustlab.plant": 3,  # the socket plant interface: an env (client) and its server
     "robustlab.study": 5,
     "robustlab.report": 6,
     "robustlab.cli": 7,

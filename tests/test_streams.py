@@ -118,3 +118,89 @@ def test_one_slot_equals_its_row_in_a_batch(seed, slots, dims, step):
         )
         one = streams.uniform_bits(keys[i : i + 1], step, dims)[0]
         np.testing.assert_array_equal(one, streams.uniform_bits(keys, steps, dims)[i])
+
+
+# Every public draw, hashed for fixed keys: these hashes were recorded with the numpy
+# implementation that preceded the compiled one (commit f762016, robustlab/streams.py), so the
+# compiled loops are pinned to give the very same arrays.
+_PINNED = {
+    "keys_from_seed": "e0d0eb0c2bd73097",
+    "next_keys": "e7a3c7e6d496eb63",
+    "stream_keys": "65f776b324b936e3",
+    "mix64": "36d942b1813d846c",
+    "key_uniforms": "c8c7550f8a63d6fb",
+    "words_1": "5d242c3db1599cf3",
+    "normal_1": "1f2ff27d6f000bc4",
+    "normal_scalar_1": "d3ccba7e78e61604",
+    "uniform_bits_1": "95fdc48aa633754c",
+    "uniform_1": "d22ef2844dbed910",
+    "words_3": "4bcd973d98b7e9b4",
+    "normal_3": "7f1396347f1e00b8",
+    "normal_scalar_3": "530f35cf15b67710",
+    "uniform_bits_3": "9292cc064403b04a",
+    "uniform_3": "f4fa01c632e89996",
+    "words_4": "bffbd92ab9b6f76d",
+    "normal_4": "74a791032caaf439",
+    "normal_scalar_4": "af110faa0b2808ad",
+    "uniform_bits_4": "76546e03945f93e3",
+    "uniform_4": "ca79e79f7e6b48cd",
+    "words_5": "028f885c558c25cd",
+    "normal_5": "955a72a3cc5aa254",
+    "normal_scalar_5": "249fe422d7a050ad",
+    "uniform_bits_5": "6a4630b9a4a99eb1",
+    "uniform_5": "6c13e3868bf5bc7c",
+    "words_9": "838c4b35be0e717e",
+    "normal_9": "48d88d27ce55e77b",
+    "normal_scalar_9": "a6416d765f092631",
+    "uniform_bits_9": "ee660c034a555b2b",
+    "uniform_9": "896c32d8e15668dc",
+}
+
+
+def _hash(array: np.ndarray) -> str:
+    import hashlib
+
+    little = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<"))
+    return hashlib.sha256(little.tobytes()).hexdigest()[:16]
+
+
+def _all_draws() -> dict[str, str]:
+    keys = streams.keys_from_seed(7, 257)
+    draws = np.arange(257) - 2  # negative draw indices wrap, as numpy's cast did
+    out = {
+        "keys_from_seed": _hash(keys),
+        "next_keys": _hash(streams.next_keys(keys)),
+        "stream_keys": _hash(streams.stream_keys(keys, "sensor_noise")),
+        "mix64": _hash(streams.mix64(keys.reshape(257, 1))),
+        "key_uniforms": _hash(streams.key_uniforms(keys, 4, 2)),
+    }
+    for dims in (1, 3, 4, 5, 9):
+        out[f"words_{dims}"] = _hash(streams.words(keys, draws, dims))
+        out[f"normal_{dims}"] = _hash(streams.normal(keys, draws, dims))
+        out[f"normal_scalar_{dims}"] = _hash(streams.normal(keys, 3, dims))
+        out[f"uniform_bits_{dims}"] = _hash(streams.uniform_bits(keys, draws, dims))
+        out[f"uniform_{dims}"] = _hash(streams.uniform(keys, -1, dims))
+    return out
+
+
+def test_compiled_draws_equal_the_numpy_implementation_they_replaced():
+    assert _all_draws() == _PINNED
+
+
+def test_uncompiled_source_gives_the_same_draws():
+    streams.use_plain(True)
+    try:
+        assert _all_draws() == _PINNED
+    finally:
+        streams.use_plain(False)
+
+
+def test_scalar_draws_equal_the_batched_ones():
+    keys = streams.keys_from_seed(3, 5)
+    z = streams.normal(keys, 11, 6)
+    bits = streams.uniform_bits(keys, 11, 3)
+    for i, key in enumerate(keys):
+        for k in range(6):
+            assert streams.normal_at(key, np.uint64(11), 6, k, streams.NORMAL_TABLE) == z[i, k]
+        for k in range(3):
+            assert streams.bits32_at(key, np.uint64(11), 3, k) == bits[i, k]

@@ -39,6 +39,7 @@ from robustlab.agents.registry import (
     build_config,
     curve_axis,
     is_classical,
+    is_external,
     load_policy,
     resolve_model_params,
 )
@@ -53,6 +54,7 @@ __all__ = [
     "build_config",
     "curve_axis",
     "is_classical",
+    "is_external",
     "load_policy",
     "resolve_model_params",
     "write_policy_file",

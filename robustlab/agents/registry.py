@@ -7,6 +7,11 @@ of robustlab asks about it (classical or learned, deterministic in its seed, loc
 learning-curve axis, cost rank, measured speed and memory), so that nothing outside ``agents/``
 names an algorithm. Entries name their classes by import path and are resolved on first use, so
 the registry imports nothing heavy and works before every algorithm's module exists.
+
+Two entries are not trained here: ``sb3`` (a model SB3 saved elsewhere) and ``policy`` (a
+user's ``module:make_policy``), in :mod:`robustlab.agents.external`. Installed packages add
+algorithms through the ``robustlab.algorithms`` entry points (:mod:`robustlab.plugins`): a name
+maps to an :class:`Algorithm`, imported when the name is first looked up.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from robustlab.agents import protocol
 from robustlab.agents.protocol import POLICY_FILE, Policy
 from robustlab.config import ConfigError, Problem, parse, unknown_keys_message
 from robustlab.envs.params import PARAM_NAMES, CartPoleParams
+from robustlab.plugins import ALGORITHM_GROUP, PluginError, PluginRegistry
 
 CurveAxis = Literal["episode", "timesteps"]
 
@@ -180,6 +186,19 @@ class Algorithm:
     """``"module:function"``, ``bytes(config) -> int``: memory that training one seed holds
     beyond a loaded worker and that grows with the config (SAC's replay buffer), in bytes; None
     when there is none. :meth:`training_bytes` calls it."""
+    external: bool = False
+    """Loaded from elsewhere, never trained here (``sb3``, ``policy``): it takes no training
+    perturbations or reward shaping, has no budget, and is one design
+    (``deterministic_in_seed``)."""
+    check_path: str | None = None
+    """``"module:function"``, ``check(config, folder) -> dict``: ``load_study``'s checks of an
+    agent table's files against the study file's ``folder`` (they exist; an SB3 zip outside it
+    needs ``trusted``); returns the settings to replace (paths made absolute) and raises a
+    :class:`~robustlab.config.ConfigError` located inside the table. None: no files."""
+    identity_path: str | None = None
+    """``"module:function"``, ``identity(config) -> dict``: run when the study is planned, what
+    determines the policy where the table alone does not (the SB3 class resolved and the file's
+    SHA-256, which stand for its path in the model cache key). None: the table's settings."""
 
     def __post_init__(self) -> None:
         if self.curve_axis not in ("episode", "timesteps", None):
@@ -191,6 +210,24 @@ class Algorithm:
             raise ValueError(f"{self.name}: cost_rank: expected >= 0, got {self.cost_rank}")
         if self.slot_bytes is not None and self.slot_bytes <= 0:
             raise ValueError(f"{self.name}: slot_bytes: expected > 0, got {self.slot_bytes}")
+        if self.external and not self.deterministic_in_seed:
+            raise ValueError(
+                f"{self.name}: an external policy is one design (deterministic_in_seed = True)"
+            )
+
+    def check_files(self, config: Any, folder: Path) -> dict[str, Any]:
+        """The settings an agent table's files change once checked against the study file's
+        ``folder`` (:attr:`check_path`); ``{}`` where the algorithm reads no files."""
+        if self.check_path is None:
+            return {}
+        return dict(_import(self.check_path)(config, Path(folder)))
+
+    def identity(self, config: Any) -> dict[str, Any] | None:
+        """What determines the policy besides its table (:attr:`identity_path`), resolved now;
+        None where the table's settings are all of it."""
+        if self.identity_path is None:
+            return None
+        return dict(_import(self.identity_path)(config))
 
     @property
     def lockstep(self) -> bool:
@@ -219,7 +256,9 @@ class Algorithm:
         """
         table = table or {}
         if self.classical and STOP_AT in table:
-            learned = ", ".join(sorted(n for n, a in ALGORITHMS.items() if not a.classical))
+            learned = ", ".join(
+                sorted(n for n, a in ALGORITHMS.items() if not (a.classical or a.external))
+            )
             raise ConfigError(
                 [
                     Problem(
@@ -375,7 +414,9 @@ def _import(path: str) -> Any:
     return getattr(importlib.import_module(module), attribute)
 
 
-ALGORITHMS: dict[str, Algorithm] = {
+_EXTERNAL = "robustlab.agents.external"
+
+_BUILTIN: dict[str, Algorithm] = {
     a.name: a
     for a in (
         Algorithm(
@@ -468,9 +509,65 @@ ALGORITHMS: dict[str, Algorithm] = {
             ),
             slot_bytes=2048,  # measured 1.0 KB
         ),
+        Algorithm(
+            name="mujoco_lqr",
+            config_path="robustlab.agents.classical.mujoco_lqr:MujocoLqrConfig",
+            train_path="robustlab.agents.classical.mujoco_lqr:train_mujoco_lqr",
+            description="LQR on a MuJoCo env's model, linearised by finite differences",
+            classical=True,
+            deterministic_in_seed=True,
+            curve_axis=None,
+            cost_rank=4,
+            loader_path="robustlab.agents.classical.mujoco_lqr:load_mujoco_lqr",
+        ),
+        Algorithm(
+            name="sb3",
+            config_path=f"{_EXTERNAL}.config:Sb3FileConfig",
+            train_path=f"{_EXTERNAL}.sb3_file:train_sb3_file",
+            description="a Stable-Baselines3 (or sb3-contrib) model saved elsewhere: path, class",
+            deterministic_in_seed=True,
+            curve_axis=None,
+            cost_rank=5,
+            loader_path=f"{_EXTERNAL}.sb3_file:load_saved",
+            external=True,
+            check_path=f"{_EXTERNAL}.files:check_sb3_file",
+            identity_path=f"{_EXTERNAL}.files:sb3_identity",
+        ),
+        Algorithm(
+            name="policy",
+            config_path=f"{_EXTERNAL}.config:PolicyEntryConfig",
+            train_path=f"{_EXTERNAL}.entry:train_entry",
+            description="your own policy, built by entry = 'package.module:make_policy'",
+            deterministic_in_seed=True,
+            curve_axis=None,
+            cost_rank=5,
+            loader_path=f"{_EXTERNAL}.entry:load_saved",
+            external=True,
+            identity_path=f"{_EXTERNAL}.files:entry_identity",
+        ),
     )
 }
-"""Algorithm name (as written in a study's agent table) -> :class:`Algorithm`."""
+
+
+def _load_plugin(name: str, obj: object) -> Algorithm:
+    """Check a plug-in's object: an :class:`Algorithm` named as its entry point."""
+    if not isinstance(obj, Algorithm):
+        raise PluginError(
+            f"{ALGORITHM_GROUP}: plug-in {name!r} gives {obj!r}; expected a "
+            "robustlab.agents.Algorithm"
+        )
+    if obj.name != name:
+        raise PluginError(
+            f"{ALGORITHM_GROUP}: plug-in {name!r} gives the Algorithm {obj.name!r}; the entry "
+            "point's name and the algorithm's name must agree"
+        )
+    return obj
+
+
+ALGORITHMS: PluginRegistry[Algorithm] = PluginRegistry(ALGORITHM_GROUP, _BUILTIN, _load_plugin)
+"""Algorithm name (as written in a study's agent table) -> :class:`Algorithm`: robustlab's own,
+then the plug-ins (imported when first looked up; ``ALGORITHMS.origin(name)`` names the
+package)."""
 
 
 def curve_axis(algo: str) -> CurveAxis | None:
@@ -487,6 +584,13 @@ def is_classical(algo: str) -> bool:
     """Whether ``algo`` is a classical reference (:attr:`Algorithm.classical`); False if unknown."""
     entry = ALGORITHMS.get(algo)
     return entry is not None and entry.classical
+
+
+def is_external(algo: str) -> bool:
+    """Whether ``algo`` loads a policy made elsewhere (:attr:`Algorithm.external`); False if
+    unknown."""
+    entry = ALGORITHMS.get(algo)
+    return entry is not None and entry.external
 
 
 def load_policy(directory: str | Path) -> Policy:

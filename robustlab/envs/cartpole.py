@@ -14,11 +14,12 @@ import numpy as np
 from gymnasium import spaces
 
 from robustlab import streams
+from robustlab.envs import compiled
 from robustlab.envs.dynamics import failure_reasons, outside_limits, step_dynamics
 from robustlab.envs.params import CartPoleParams, ParamBatch
 
 ActionMode = Literal["continuous", "discrete"]
-RESET_BOUND = 0.05
+RESET_BOUND = compiled.RESET_BOUND
 """Initial states are uniform in ±this, in the state's units (m, m/s, rad, rad/s)."""
 
 
@@ -41,6 +42,36 @@ def action_space(action_mode: ActionMode) -> spaces.Space:
     raise ValueError(f"action_mode: expected 'continuous' or 'discrete', got {action_mode!r}")
 
 
+def checked_actions(action: np.ndarray, action_mode: ActionMode, n: int) -> np.ndarray:
+    """A batch of N actions as an ``(N,)`` array, its shape and dtype checked.
+
+    The batch must have shape ``(N,)`` or ``(N, 1)`` (any one-element shape when N = 1) and
+    real numbers; anything else raises: an ``(2N, 1)`` or ``(N, k)`` array is not silently
+    reshaped. Discrete actions are checked to be 0 or 1 where they are turned into forces.
+    """
+    a = np.asarray(action)
+    if a.shape != (n,) and a.shape != (n, 1) and not (n == 1 and a.size == 1):
+        shapes = f"({n}, 1) or ({n},)" if action_mode == "continuous" else f"({n},) or ({n}, 1)"
+        raise ValueError(
+            f"actions: expected shape {shapes} for {n} {action_mode} cart-pole(s), got {a.shape}"
+        )
+    if a.dtype.kind not in "biuf":
+        raise TypeError(f"actions: expected real numbers, got dtype {a.dtype}")
+    return a.reshape(n)
+
+
+def bad_discrete_action(value: Any) -> ValueError:
+    """The error for a discrete action that is neither 0 nor 1."""
+    return ValueError(f"actions: expected 0 or 1 for the discrete cart-pole, got {value!r}")
+
+
+def check_discrete(actions: np.ndarray) -> None:
+    """Raise unless every discrete action of the ``(N,)`` batch is 0 or 1."""
+    bad = compiled.kernels().first_bad_discrete(actions)
+    if bad >= 0:
+        raise bad_discrete_action(actions[bad])
+
+
 def action_to_force(
     action: np.ndarray, action_mode: ActionMode, force_max: np.ndarray
 ) -> np.ndarray:
@@ -51,41 +82,35 @@ def action_to_force(
     ``(N, 1)`` (any one-element shape when N = 1) and real numbers; discrete actions must be 0
     or 1. Anything else raises: an ``(2N, 1)`` or ``(N, k)`` array is not silently reshaped.
     """
-    n = len(force_max)
-    a = np.asarray(action)
-    if a.shape != (n,) and a.shape != (n, 1) and not (n == 1 and a.size == 1):
-        shapes = f"({n}, 1) or ({n},)" if action_mode == "continuous" else f"({n},) or ({n}, 1)"
-        raise ValueError(
-            f"actions: expected shape {shapes} for {n} {action_mode} cart-pole(s), got {a.shape}"
-        )
-    if a.dtype.kind not in "biuf":
-        raise TypeError(f"actions: expected real numbers, got dtype {a.dtype}")
-    a = a.reshape(n)
-    if action_mode == "continuous":
-        return np.clip(a.astype(np.float64), -1.0, 1.0) * force_max
-    right = a == 1
-    if not (right | (a == 0)).all():
-        bad = a[~(right | (a == 0))]
-        raise ValueError(f"actions: expected 0 or 1 for the discrete cart-pole, got {bad[0]!r}")
-    return np.where(right, force_max, -force_max)
+    a = checked_actions(action, action_mode, len(force_max))
+    discrete = action_mode == "discrete"
+    if discrete:
+        check_discrete(a)
+    force = np.empty(len(a))
+    compiled.call(compiled.kernels().action_forces, a, discrete, force_max, force)
+    return force
 
 
-def observe(rows: np.ndarray, non_finite: bool) -> np.ndarray:
+def observe(rows: np.ndarray, non_finite: bool = True) -> np.ndarray:
     """The ``(N, 4)`` float32 observations of states laid out as ``(4, N)`` rows.
 
-    ``non_finite``: some state is not representable (see
-    :data:`~robustlab.envs.dynamics.FLOAT32_MAX`); its components read as 0 then.
+    A component that float32 cannot hold (see :data:`~robustlab.envs.dynamics.FLOAT32_MAX`)
+    reads as 0. ``non_finite`` is kept for callers that know no state is (False: a plain cast).
     """
     if not non_finite:
         return np.ascontiguousarray(rows.T, dtype=np.float32)
-    with np.errstate(over="ignore", invalid="ignore"):
-        obs = np.ascontiguousarray(rows.T, dtype=np.float32)
-    return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+    obs = np.empty((rows.shape[1], 4), dtype=np.float32)
+    compiled.call(compiled.kernels().observe_rows, np.asarray(rows, dtype=np.float64), obs)
+    return obs
 
 
 def initial_states(keys: np.ndarray) -> np.ndarray:
-    """``(N, 4)`` initial states, uniform in ±``RESET_BOUND``, one from each episode key."""
-    return streams.key_uniforms(keys, 4) * (2 * RESET_BOUND) - RESET_BOUND
+    """``(N, 4)`` initial states, uniform in ±``RESET_BOUND``, one from each episode key
+    (:func:`robustlab.envs.compiled.initial_value`)."""
+    keys = np.ascontiguousarray(keys, dtype=np.uint64).reshape(-1)
+    out = np.empty((len(keys), 4))
+    compiled.call(compiled.kernels().initial_states_into, keys, out)
+    return out
 
 
 class CartPoleEnv(gym.Env[np.ndarray, Any]):
@@ -177,8 +202,9 @@ class CartPoleEnv(gym.Env[np.ndarray, Any]):
         if self._state is None:
             raise RuntimeError("CartPoleEnv.step called before reset")
         force = action_to_force(np.asarray(action), self.action_mode, self._batch.force_max)
-        with np.errstate(all="ignore"):
-            self._state = step_dynamics(self._state, force + self.external_force, self._batch)
+        # A zero push is not added (as in the batched env): -0.0 + 0.0 would flip a zero's sign.
+        applied = force + self.external_force if self.external_force != 0.0 else force
+        self._state = step_dynamics(self._state, applied, self._batch)
         terminated = bool(outside_limits(self._state, self._batch)[0])
         info: dict[str, Any] = {"force": float(force[0])}
         if terminated:

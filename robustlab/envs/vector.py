@@ -1,5 +1,10 @@
 """The batched cart-pole (gymnasium ``VectorEnv``): N plants stepped by one call of the physics.
 
+A step is one call of the compiled :func:`robustlab.envs.compiled.vector_step` (actions to
+forces, the Euler step, failure codes, observations and NEXT_STEP's autoresets, their episode
+keys and initial states included, in one pass);
+``ROBUSTLAB_COMPILED=0`` runs the same source uncompiled.
+
 Env ``i`` of a batch reset with ``seed=s`` follows exactly the trajectory of a single
 :class:`~robustlab.envs.cartpole.CartPoleEnv` reset with ``seed=s + i`` and given the same actions,
 across autoresets too, because both draw their initial states from the same episode keys.
@@ -15,21 +20,30 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from robustlab import streams
+from robustlab.envs import compiled
 from robustlab.envs.cartpole import (
     ActionMode,
     action_space,
-    action_to_force,
+    bad_discrete_action,
+    checked_actions,
     initial_states,
     observation_space,
     observe,
 )
-from robustlab.envs.dynamics import (
-    FAILURE_NAMES,
-    euler_step_rows,
-    failure_codes_rows,
-    outside_limits_rows,
-)
+from robustlab.envs.dynamics import FAILURE_NAMES, outside_limits_rows
 from robustlab.envs.params import CartPoleParams, ParamBatch
+
+_NAME_WORDS = FAILURE_NAMES.view(np.uint64).reshape(len(FAILURE_NAMES), -1)
+""":data:`FAILURE_NAMES` as 64-bit words (its 40-byte items are five), one row per code."""
+
+
+def failure_names(codes: np.ndarray, kernels) -> np.ndarray:
+    """``FAILURE_NAMES[codes]``: zeros (the empty name, and zero pages that cost nothing until
+    read), then the names of the few failed envs written word by word by a compiled loop
+    (numpy's indexing of a unicode array costs several times more)."""
+    out = np.zeros((len(codes), _NAME_WORDS.shape[1]), dtype=np.uint64)
+    kernels.failure_names(codes, _NAME_WORDS, out)
+    return out.view(FAILURE_NAMES.dtype).reshape(len(codes))
 
 
 def parse_autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -126,6 +140,8 @@ class CartPoleVectorEnv(VectorEnv):
         self.elapsed_steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._seeded = False
+        self._no_reset = np.zeros(num_envs, dtype=bool)
+        self._all = np.ones(num_envs, dtype=bool)
 
     @property
     def state(self) -> np.ndarray:
@@ -196,42 +212,90 @@ class CartPoleVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        force = action_to_force(actions, self.action_mode, self.params.force_max)
-        applied = force + self.external_force if self.external_force.any() else force
-        with np.errstate(all="ignore"):
-            rows = euler_step_rows(self._rows, applied, self.params)
-        resetting = self._needs_reset
-        any_resetting = self.autoreset_mode is AutoresetMode.NEXT_STEP and resetting.any()
-        if any_resetting:
-            index = np.flatnonzero(resetting)
-            keys = streams.next_keys(self.episode_keys[index])
-            self.episode_keys[index] = keys
-            rows[:, index] = initial_states(keys).T
-            self.elapsed_steps[index] = -1
-            force[index] = 0.0
-        self._rows = rows
-        self.elapsed_steps += 1
+        a = checked_actions(actions, self.action_mode, self.num_envs)
+        resetting, any_resetting = self.step_resetting()
+        outputs = self.step_outputs()
+        kernels = compiled.kernels()
+        failed = compiled.call(kernels.vector_step, *self.step_arguments(a, resetting), *outputs)
+        return self.finish_step(a, outputs, failed, resetting, any_resetting, kernels)
 
-        terminated = outside_limits_rows(rows, self.params)
-        truncated = self.elapsed_steps >= self.max_episode_steps
-        rewards = np.ones(self.num_envs)
-        stepped = ~resetting if any_resetting else np.ones(self.num_envs, dtype=bool)
+    # The pieces of a step, which robustlab.wrappers.fused calls around its own compiled pass.
+
+    def step_resetting(self) -> tuple[np.ndarray, bool]:
+        """The ``(N,)`` mask of the envs that NEXT_STEP autoresets in this step (a zero mask
+        when none does), and whether any does."""
+        resetting = self._needs_reset
+        any_resetting = self.autoreset_mode is AutoresetMode.NEXT_STEP and bool(resetting.any())
+        return (resetting, True) if any_resetting else (self._no_reset, False)
+
+    def step_outputs(self) -> tuple[np.ndarray, ...]:
+        """Fresh output arrays of one step: rows ``(4, N)``, float32 obs ``(N, 4)``, force,
+        rewards, terminated, truncated, done and the int8 failure codes."""
+        n = self.num_envs
+        force, rewards = np.empty((2, n))
+        terminated, truncated, done = np.empty((3, n), dtype=bool)
+        return (
+            np.empty((4, n)),
+            np.empty((n, 4), dtype=np.float32),
+            force,
+            rewards,
+            terminated,
+            truncated,
+            done,
+            np.empty(n, dtype=np.int8),
+        )
+
+    def step_arguments(self, actions: np.ndarray, resetting: np.ndarray) -> tuple:
+        """The inputs of :func:`robustlab.envs.compiled.vector_step`, in its order."""
+        p = self.params
+        return (
+            self._rows,
+            actions,
+            self.action_mode == "discrete",
+            self.external_force,
+            p.gravity,
+            p.cart_mass,
+            p.pole_mass,
+            p.pole_half_length,
+            p.force_max,
+            p.time_step,
+            p.cart_friction,
+            p.pole_friction,
+            p.position_limit,
+            p.angle_limit,
+            resetting,
+            self.episode_keys,
+            self.elapsed_steps,
+            self.max_episode_steps,
+        )
+
+    def finish_step(
+        self,
+        a: np.ndarray,
+        outputs: tuple[np.ndarray, ...],
+        failed: int,
+        resetting: np.ndarray,
+        any_resetting: bool,
+        kernels: Any,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """The step's results and info from the compiled pass's outputs."""
+        rows, obs, force, rewards, terminated, truncated, done, codes = outputs
+        if failed < 0:  # nothing has changed
+            raise bad_discrete_action(a[-1 - failed])
+        self._rows = rows
+
+        stepped = ~resetting if any_resetting else self._all
         # gymnasium leaves out a key that no env has (every env reset in this step)
-        info: dict[str, Any] = {"force": force, "_force": stepped} if stepped.any() else {}
+        info: dict[str, Any] = (
+            {"force": force, "_force": stepped.copy()} if not any_resetting or stepped.any() else {}
+        )
         if any_resetting:
-            rewards[index] = 0.0
-            terminated[index] = False
-            truncated[index] = False
             info["episode_key"] = self.episode_keys.copy()
             info["_episode_key"] = resetting.copy()
-        codes = None
-        if terminated.any():
+        if failed:
             # As gymnasium's TimeLimit: an episode may end both ways on its last allowed step.
-            codes = failure_codes_rows(rows, self.params, terminated)
-            info["failure"] = FAILURE_NAMES[codes]
+            info["failure"] = failure_names(codes, kernels)
             info["_failure"] = terminated.copy()
-        obs = observe(rows, codes is not None and bool((codes == 1).any()))
-        done = terminated | truncated
         if self.autoreset_mode is AutoresetMode.SAME_STEP and done.any():
             info = self._final_info(info, obs, done)
             self.episode_keys[done] = streams.next_keys(self.episode_keys[done])

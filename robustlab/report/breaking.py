@@ -134,10 +134,20 @@ def search_brackets(searches: pd.DataFrame, episodes: pd.DataFrame | None = None
         )
     )
     frame = frame.assign(source="search")
+    if "fixed" in frame:  # a crossed search: one bracket per combination of held levels
+        frame["search"] = [
+            name if not fixed or fixed == "{}" else f"{name} @ {_held(fixed)}"
+            for name, fixed in zip(frame["search"], frame["fixed"], strict=True)
+        ]
     for column in ("holds_again", "nominal", "metric", "threshold", "algorithm"):
         if column not in frame:
             frame[column] = np.nan
     return frame[columns]
+
+
+def _held(fixed: str) -> str:
+    """A crossed search's held levels as ``obs_delay.steps = 2, sensor_noise.std = 0.05``."""
+    return ", ".join(f"{label} = {value:g}" for label, value in json.loads(fixed).items())
 
 
 def with_competence(brackets: pd.DataFrame, competence: pd.DataFrame) -> pd.DataFrame:
@@ -209,3 +219,27 @@ def median_text(row: pd.Series, labels: dict[str, str] | None = None) -> str:
         ends = [e if e and e != "nan" else "beyond" for e in ends]
         spread = f"; breaks [{ends[0]}, {ends[1]}], {row['interval']}"
     return f"{text} (median of {n} seeds{spread})"
+
+
+def median_display(medians: pd.DataFrame, labels: dict | None = None) -> pd.DataFrame:
+    """The median brackets (:func:`median_brackets`) as the report prints them: one row per
+    agent, sweep or search and side, the bracket in words with the seeds' interval."""
+    columns = ["agent", "sweep or search", "side", "n seeds", "median bracket over competent seeds"]
+    if medians is None or medians.empty:
+        return pd.DataFrame(columns=columns)
+    rows = []
+    for _, row in medians.iterrows():
+        search = str(row["search"])
+        mine = (labels or {}).get(search.split(" @ ")[0])
+        rows.append(
+            [
+                str(row["agent"]),
+                search,
+                "below nominal" if row["side"] == "low" else "above nominal",
+                str(int(row["n_seeds"])),
+                median_text(row, mine),
+            ]
+        )
+    return pd.DataFrame(rows, columns=columns).sort_values(
+        ["sweep or search", "side", "agent"], kind="stable"
+    )

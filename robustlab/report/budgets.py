@@ -71,6 +71,8 @@ def changed_settings(algo: str, settings: Mapping[str, Any]) -> list[str]:
     not validate, give the settings as written.
     """
     entry = ALGORITHMS.get(algo)
+    if entry is not None and entry.external:
+        return []  # where the policy comes from (a file, an entry point) is not tuning
     try:
         ours = entry.make_config(dict(settings)).model_dump(mode="json")
         default = entry.make_config({}).model_dump(mode="json")
@@ -101,6 +103,8 @@ def budget_of(
     entry = ALGORITHMS.get(algo)
     if entry is None:
         return "unknown algorithm", float("nan")
+    if entry.external:
+        return "trained elsewhere: its environment steps are not known here", float("nan")
     if entry.curve_axis is None:
         return "designed on the model: no environment steps", 0.0
     field = BUDGET_FIELDS[entry.curve_axis]

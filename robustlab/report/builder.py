@@ -11,6 +11,7 @@ previous report as it was.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import functools
 import os
 import re
@@ -40,9 +41,11 @@ from robustlab.report import (
 )
 from robustlab.report import figures as fig
 from robustlab.report import reproduction as repro
+from robustlab.report.crossed import crossed_names, crossed_sections
 from robustlab.report.load import RunData, read_run
 from robustlab.report.render import FigureRef, Section, Table
 from robustlab.report.stats import DEFAULT_REPS
+from robustlab.report.twin import twin_section
 from robustlab.report.worst_case import worst_case_section
 from robustlab.results import NOMINAL
 from robustlab.study.errors import StudyError, os_faults
@@ -178,6 +181,13 @@ def _sweep_text(sweep: dict, labels: dict[str, str] | None) -> str:
     if labels:
         names = ", ".join(labels[k] for k in sorted(labels, key=int))
         return f"{sweep['name']}: profiles compared as levels ({names})"
+    if sweep.get("space"):  # crossed: every combination of its factors' levels
+        return f"{sweep['name']}: " + " × ".join(
+            f"{f['perturbation']}.{f['factor']} ∈ {{"
+            + ", ".join(summary.level_text(float(v)) for v in f["levels"])
+            + "}"
+            for f in sweep["space"]
+        )
     levels = ", ".join(summary.level_text(float(v)) for v in sweep.get("levels") or [])
     text = f"{sweep['name']}: {sweep.get('perturbation', '')} {sweep['factor']} ∈ {{{levels}}}"
     if sweep.get("factor_2"):
@@ -187,16 +197,26 @@ def _sweep_text(sweep: dict, labels: dict[str, str] | None) -> str:
 
 
 def _nominal_section(
-    w: _Writer, cells: pd.DataFrame, reproduction: pd.DataFrame, improvement: pd.DataFrame
+    w: _Writer,
+    cells: pd.DataFrame,
+    reproduction: pd.DataFrame,
+    improvement: pd.DataFrame,
+    no_success: str | None = None,
 ) -> Section:
     sec = Section("Nominal performance", anchor="nominal")
-    nominal = cells[cells["condition"] == NOMINAL]
+    if no_success:
+        sec.paragraphs.append(no_success)
+    nominal = cells[cells["condition"] == NOMINAL] if not cells.empty else cells
     if nominal.empty:
-        sec.paragraphs.append("The study has no nominal condition.")
+        sec.paragraphs.append(
+            "No competent seed to summarise."
+            if cells.empty
+            else "The study has no nominal condition."
+        )
         return sec
     sec.tables.append(
         Table(
-            "Return and success at nominal",
+            "Return at nominal" if no_success else "Return and success at nominal",
             render.cells_display(nominal),
             f"{_n(nominal)} per agent; intervals as in Methods.",
             w.csv(nominal, "nominal"),
@@ -378,10 +398,12 @@ def _behaviour_section(
     reps: int,
     seed: int,
     competent: set[tuple[str, int]] | None = None,
+    no_success: bool = False,
 ) -> tuple[Section, list[str]]:
     """The behaviour section and, for a reward-shaping study, the summary's lead sentences.
 
     ``competent``: the (agent, train_seed) pairs that pass the competence gate; None keeps all.
+    ``no_success``: the env defines no success, so an episode without a failure is not one.
     """
     sec = Section("Behaviour", anchor="behaviour")
     if not (episodes["condition"] == NOMINAL).any():
@@ -418,12 +440,14 @@ def _behaviour_section(
         )
     table = tables.behaviour_table(episodes, NOMINAL, reps, seed, competent)
     w.csv(table, "behaviour_nominal")
-    recorded = table[table["kind"] != "not recorded"]
+    recorded = table[table["kind"] != "not recorded"] if not table.empty else table
     rows = episodes
     if competent is not None:
         keys = zip(rows["agent"].astype(str), rows["train_seed"].astype(int), strict=True)
         rows = rows[[k in competent for k in keys]]
     failures = tables.failure_table(rows)
+    if no_success:
+        failures = failures.rename(columns={"success": "no failure"})
     if recorded.empty:
         sec.paragraphs.append(
             "This env records no behaviour metrics (RMS cart position, angle, force)."
@@ -603,6 +627,17 @@ def _breaking_section(
                 "sweeps) to the first that breaks. No level is interpolated.",
             )
         )
+    medians = breaking.median_brackets(brackets)
+    if not medians.empty:
+        sec.tables.append(
+            Table(
+                "Median over competent seeds",
+                breaking.median_display(medians, labels),
+                "The median seed's bracket (evaluated levels, never interpolated) with the "
+                "order-statistic interval of breaks over seeds where they disagree.",
+                w.csv(medians, "breaking_points_median"),
+            )
+        )
     sec.tables.append(
         Table(
             "Per seed",
@@ -634,24 +669,74 @@ def _comparisons_section(w: _Writer, improvement: pd.DataFrame) -> Section | Non
     return sec
 
 
+def _without_success(run: RunData) -> tuple[RunData, str | None]:
+    """``run`` ready for the tables, and the sentence saying why it has no success rates
+    (None where its env defines success).
+
+    An env without a declared success (``[env] success``) records it as missing in every row;
+    the tables are then computed with a placeholder and every success rate, success-based
+    breaking point and success panel is blanked (:func:`_blank_success`), never printed.
+    """
+    if run.episodes["success"].notna().any():
+        return run, None
+    env = (run.spec.get("env") or {}).get("id", "the env")
+    note = (
+        f"{env} defines no success (the study's env table declares none, e.g. success = "
+        "{ return_at_least = -200 }), so this report shows returns only: no success rates, "
+        "and no breaking points, which are where the success rate crosses 50%."
+    )
+    episodes = run.episodes.assign(success=pd.array([False] * len(run.episodes), "boolean"))
+    return dataclasses.replace(run, episodes=episodes), note
+
+
+def _blank_success(cells: pd.DataFrame) -> pd.DataFrame:
+    """``cells`` with every success rate missing and its text :data:`render.NO_SUCCESS`."""
+    if cells.empty:
+        return cells
+    out = cells.copy()
+    for column in ("success_rate", "success_low", "success_high"):
+        if column in out.columns:
+            out[column] = float("nan")
+    for column in ("success_text", "success_kind", "success_reason"):
+        if column in out.columns:
+            out[column] = render.NO_SUCCESS
+    return out
+
+
 def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
     """Compute every table and figure of ``run`` and write the report into ``out``."""
     w = _Writer(out, dpi)
+    run, no_success = _without_success(run)
     all_seeds = competence.one_design(run.sweep_episodes)
     gate = competence.gate_of(run.manifest)
-    judged = competence.competence_table(all_seeds, gate, run.curves)
+    judged = competence.competence_table(all_seeds, gate, run.curves, run.trained_steps)
     episodes = competence.competent_episodes(all_seeds, judged)
     not_competent = competence.not_competent_agents(judged)
+    # crossed sweeps (several perturbations' factors) get their own sections, heatmaps only
+    crossed = crossed_names(run.sweeps)
+    crossed_episodes = episodes[episodes["condition"].isin(crossed)]
+    episodes = episodes[~episodes["condition"].isin(crossed)]
+    all_seeds = all_seeds[~all_seeds["condition"].isin(crossed)]
+    plain_sweeps = [s for s in run.sweeps if s["name"] not in crossed]
     cells = tables.cell_summary(episodes, reps, seed)
-    retained, robustness = tables.sweep_analysis(episodes, run.sweeps, reps, seed, run.level_labels)
+    if cells.empty:  # no competent seed: the tables below are empty, with their columns
+        cells = tables.cell_summary(all_seeds.head(1), 10, seed).iloc[0:0]
+    if no_success:
+        cells = _blank_success(cells)
+        judged = judged.assign(nominal_success=float("nan"))
+    retained, robustness = tables.sweep_analysis(
+        episodes, plain_sweeps, reps, seed, run.level_labels
+    )
     improvement = tables.improvement_table(episodes, reps, seed)
     reproduction = repro.reproduction_table(all_seeds, run.agents, run.spec.get("env"))  # exempt
     margins = tables.margins_table(run.margins)
-    one_factor = tables._one_factor_sweeps(run.sweeps, all_seeds)
+    one_factor = tables._one_factor_sweeps(plain_sweeps, all_seeds)
     brackets = breaking.with_competence(
         pd.concat(
             [
-                breaking.sweep_brackets(all_seeds, one_factor, run.level_labels),
+                breaking.sweep_brackets(
+                    all_seeds, [] if no_success else one_factor, run.level_labels
+                ),
                 breaking.search_brackets(run.searches, run.episodes),
             ],
             ignore_index=True,
@@ -674,9 +759,10 @@ def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
         _overview_section(w, overview, not_competent),
         _setup_section(run, reps, seed),
         _competence_section(w, judged, gate),
-        _nominal_section(w, cells, reproduction, improvement),
+        _nominal_section(w, cells, reproduction, improvement, no_success),
         _learning_section(w, run, palette),
         *_sweep_sections(w, run, cells, retained, overview, improvement, margins, palette),
+        *crossed_sections(w, run.run_dir, crossed_episodes, run.sweeps),
     ]
     if not robustness.empty:
         w.csv(robustness, "robustness")
@@ -684,10 +770,12 @@ def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
     sections += [bp] if bp is not None else []
     comparisons = _comparisons_section(w, improvement)
     sections += [comparisons] if comparisons is not None else []
+    twin = twin_section(w, run, reps, seed, judged)  # [eval] plants: competent seeds only
+    sections += [twin] if twin is not None else []
     passed = judged[judged["competent"]]
     competent = set(zip(passed["agent"], passed["_seed"].astype(int), strict=True))
     behaviour_section, shaping_lead = _behaviour_section(
-        w, run, all_seeds, palette, reps, seed, competent
+        w, run, all_seeds, palette, reps, seed, competent, no_success is not None
     )
     sections.append(behaviour_section)
     if not margins.empty:

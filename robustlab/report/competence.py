@@ -69,7 +69,10 @@ def one_design(episodes: pd.DataFrame) -> pd.DataFrame:
 
 
 def competence_table(
-    episodes: pd.DataFrame, gate: dict[str, Any], curves: pd.DataFrame | None = None
+    episodes: pd.DataFrame,
+    gate: dict[str, Any],
+    curves: pd.DataFrame | None = None,
+    trained_steps: dict[tuple[str, int], int] | None = None,
 ) -> pd.DataFrame:
     """One row per agent and training seed (one per deterministic design, ``train_seed`` NA):
     its nominal success rate and mean return, whether it passes ``gate``, and the training
@@ -90,7 +93,9 @@ def competence_table(
                 f"episodes.parquet: agent {agent!r} has no nominal episodes, so the competence "
                 "gate cannot judge it; evaluate with eval.nominal = true"
             )
-    table = judge(nominal, gate, curves=curves).rename(columns={"episodes": "n_episodes"})
+    table = judge(nominal, gate, curves=curves, trained_steps=trained_steps).rename(
+        columns={"episodes": "n_episodes"}
+    )
     first = nominal.groupby("agent")["train_seed"].min()
     table["_seed"] = table["train_seed"].fillna(table["agent"].map(first)).astype("int64")
     table = table.assign(metric=gate["metric"], threshold=float(gate["threshold"]))

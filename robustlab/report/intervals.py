@@ -231,12 +231,31 @@ def _label_text(code: int, means: Array, fmt: Callable[[float], str], min_seeds:
         return f"below {min_seeds} seeds: the seed range [{lo}, {hi}] ({n} seeds)"
     ties, value = _tie_mass(means)
     rest = means[means != value]
+
+    def apart(x: float) -> str:  # never print a seed that differs as if it were the tied value
+        return _distinct(fmt, x, float(value))
+
     others = (
-        f"the other one at {fmt(float(rest[0]))}"
+        f"the other one at {apart(float(rest[0]))}"
         if rest.size == 1
-        else f"the other {rest.size} in [{fmt(float(rest.min()))}, {fmt(float(rest.max()))}]"
+        else f"the other {rest.size} in [{apart(float(rest.min()))}, {apart(float(rest.max()))}]"
     )
+    lo, hi = apart(float(means.min())), apart(float(means.max()))
     return f"{int(ties)} of {n} seeds at {fmt(float(value))}, {others}: the seed range [{lo}, {hi}]"
+
+
+def _distinct(fmt: Callable[[float], str], x: float, value: float) -> str:
+    """``fmt(x)``, or ``x`` with as many more digits as it takes to differ from ``fmt(value)``
+    (a seed at 99.96% next to seeds at 100% prints as 99.96%, not 100%)."""
+    text = fmt(x)
+    if x == value or text != fmt(value):
+        return text
+    scale, unit = (100.0, "%") if fmt is fmt_percent else (1.0, "")
+    for digits in range(1, 7):
+        text = f"{scale * x:.{digits}f}{unit}" if unit else f"{x:.{digits + 4}g}"
+        if text != (f"{scale * value:.{digits}f}{unit}" if unit else f"{value:.{digits + 4}g}"):
+            return text
+    return text
 
 
 LABEL_REASON = {

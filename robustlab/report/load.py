@@ -46,6 +46,9 @@ class RunData:
     """One row per (agent, train_seed) with stability margins; empty if none are recorded."""
     searches: pd.DataFrame = field(default_factory=pd.DataFrame)
     """``searches.parquet``: one bracket per agent, seed, search and side; empty if none."""
+    trained_steps: dict[tuple[str, int], int] = field(default_factory=dict)
+    """(agent, train_seed) -> the environment steps its model was trained on, as training
+    recorded it in ``policy.json`` (``stop_at`` runs record it); missing where not recorded."""
 
     @property
     def sweep_episodes(self) -> pd.DataFrame:
@@ -81,6 +84,8 @@ def _read_table(path: Path, columns: dict[str, str], what: str) -> pd.DataFrame:
     frame = pd.read_parquet(path)
     if columns is EPISODE_COLUMNS:
         frame = with_episode_defaults(frame)  # tables written before ``kind`` are all sweeps
+    if columns is SEARCH_RESULT_COLUMNS and "fixed" not in frame.columns:
+        frame = frame.assign(fixed="{}")  # written before crossed searches: one factor each
     missing = [c for c in columns if c not in frame.columns]
     if missing:
         raise ValueError(f"{path}: {what} lacks columns {missing}; expected {list(columns)}")
@@ -108,6 +113,26 @@ def read_margins(run_dir: Path, models: dict[str, dict[str, str]]) -> pd.DataFra
     return frame.astype({k: "float64" for k in MARGIN_KEYS})
 
 
+def read_trained_steps(
+    run_dir: Path, models: dict[str, dict[str, str]]
+) -> dict[tuple[str, int], int]:
+    """(agent, seed) -> ``training.train_steps`` of ``models/<agent>/seed_<s>/policy.json``.
+
+    The learning curve's last point is the last *finished* episode, which can fall short of the
+    steps trained (a PPO rollout ends mid-episode); training's own record is exact."""
+    out = {}
+    for agent, seeds in models.items():
+        for seed, rel in seeds.items():
+            path = run_dir / rel / "policy.json"
+            try:
+                steps = json.loads(path.read_text()).get("training", {}).get("train_steps")
+            except (OSError, ValueError, AttributeError):
+                continue
+            if isinstance(steps, int) and not isinstance(steps, bool):
+                out[(str(agent), int(seed))] = steps
+    return out
+
+
 def read_run(run_dir: str | Path) -> RunData:
     """Load ``manifest.json``, ``episodes.parquet``, ``curves.parquet``, the margins and
     ``searches.parquet`` where a study ran searches."""
@@ -126,4 +151,5 @@ def read_run(run_dir: str | Path) -> RunData:
         searches = _read_table(
             run_dir / "searches.parquet", SEARCH_RESULT_COLUMNS, "searches.parquet"
         )
-    return RunData(run_dir, manifest, episodes, curves, margins, searches)
+    trained = read_trained_steps(run_dir, manifest.get("models") or {})
+    return RunData(run_dir, manifest, episodes, curves, margins, searches, trained)

@@ -15,6 +15,9 @@ from robustlab.report.competence import DID_NOT_LEARN
 from robustlab.report.summary import fmt, interval, level_text, n_text, share_text
 from robustlab.results import NOMINAL
 
+NO_SUCCESS = "not defined"
+"""What a report prints for a success rate where the env defines no success."""
+
 
 @dataclass
 class Table:
@@ -102,12 +105,16 @@ def cells_display(summary: pd.DataFrame, labels: dict[str, str] | None = None) -
         out.insert(2, "level 2", summary["level_2"].map(_level))
     if summary["level"].isna().all():
         out = out.drop(columns="level")
+    undefined = summary["success_rate"].isna() & (summary["success_kind"] == NO_SUCCESS)
+    if len(summary) and undefined.all():
+        out = out.drop(columns="success rate [95% CI]")  # the env defines no success
     return out
 
 
 def robustness_display(robustness: pd.DataFrame, labels: dict[str, str] | None = None):
-    """Per agent: mean return over the levels, share of nominal kept, the median bracket."""
-    return pd.DataFrame(
+    """Per agent: mean return over the levels, share of nominal kept, the median bracket
+    (dropped where no seed has one: an env without success has no breaking points)."""
+    out = pd.DataFrame(
         {
             "agent": robustness["agent"],
             "n (per level)": [
@@ -120,12 +127,23 @@ def robustness_display(robustness: pd.DataFrame, labels: dict[str, str] | None =
             "CI over": robustness["ci_over"],
         }
     )
+    if len(out) and not _has_text(robustness["bracket"]).any():
+        out = out.drop(columns="breaking point (success < 50%)")
+    return out
+
+
+def _has_text(values: pd.Series) -> pd.Series:
+    return values.map(lambda v: isinstance(v, str) and v.strip() not in ("", "—"))
 
 
 def overview_display(overview: pd.DataFrame) -> pd.DataFrame:
     """Agents x sweeps: each cell the breaking point and the share of nominal kept."""
+    brackets = _has_text(overview["bracket"])
     cells = overview.assign(
-        cell=[f"{r['bracket']}; keeps {share_text(r)}" for _, r in overview.iterrows()]
+        cell=[
+            f"{r['bracket']}; keeps {share_text(r)}" if has else f"keeps {share_text(r)}"
+            for has, (_, r) in zip(brackets, overview.iterrows(), strict=True)
+        ]
     )
     wide = cells.pivot(index="agent", columns="condition", values="cell")
     wide = wide.reindex(index=list(dict.fromkeys(overview["agent"])),
@@ -171,8 +189,8 @@ def significant_display(improvement: pd.DataFrame) -> pd.DataFrame:
 
 
 def competence_display(competence: pd.DataFrame) -> pd.DataFrame:
-    """The gate's verdict per agent and seed."""
-    return pd.DataFrame(
+    """The gate's verdict per agent and seed (no success column where the env defines none)."""
+    out = pd.DataFrame(
         {
             "agent": competence["agent"],
             "seed": ["one design" if pd.isna(s) else str(int(s)) for s in competence["train_seed"]],
@@ -185,6 +203,9 @@ def competence_display(competence: pd.DataFrame) -> pd.DataFrame:
             ],
         }
     )
+    if len(out) and competence["nominal_success"].isna().all():
+        out = out.drop(columns="nominal success")
+    return out
 
 
 def brackets_display(brackets: pd.DataFrame, labels: dict[str, dict[str, str]]) -> pd.DataFrame:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from robustlab.agents import is_classical
+from robustlab.agents import is_classical, is_external
 from robustlab.report.reproduction import reproduction_finding
 from robustlab.results import NOMINAL
 
@@ -186,6 +186,12 @@ def _classical(frame: pd.DataFrame) -> pd.Series:
     return frame["algorithm"].astype(str).map(is_classical).astype(bool)
 
 
+def _external(frame: pd.DataFrame) -> pd.Series:
+    """Per row: whether its policy was made elsewhere (``Algorithm.external``): neither learned
+    here nor a classical reference."""
+    return frame["algorithm"].astype(str).map(is_external).astype(bool)
+
+
 def classical_gap_findings(overview: pd.DataFrame) -> list[str]:
     """Per sweep: the best learned agent against the BEST classical agent of that sweep."""
     lines = (_classical_gap(c, rows) for c, rows in overview.groupby("condition", sort=False))
@@ -193,7 +199,7 @@ def classical_gap_findings(overview: pd.DataFrame) -> list[str]:
 
 
 def _classical_gap(condition: object, rows: pd.DataFrame) -> str:
-    classical, learned = rows[_classical(rows)], rows[~_classical(rows)]
+    classical, learned = rows[_classical(rows)], rows[~_classical(rows) & ~_external(rows)]
     if classical.empty or learned.empty:
         return ""
     best = learned.sort_values("return_over_levels", ascending=False).iloc[0]

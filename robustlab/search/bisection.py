@@ -20,6 +20,9 @@ import pandas as pd
 from robustlab.search.brackets import SIDES, Bracket, bracket_sides
 from robustlab.search.errors import SearchError
 
+SPLITS: tuple[str, ...] = ("even", "interpolate")
+"""How a round splits an open bracket (``split``)."""
+
 Key = tuple[Hashable, ...]
 """Who is searched: one value per key column (``("ppo", 3)`` for agent and training seed)."""
 
@@ -49,6 +52,7 @@ def search_breaking_points(
     points_per_round: int = 1,
     key_names: Sequence[str] = ("agent", "train_seed"),
     known: Mapping[tuple[Key | Hashable, Level], float] | None = None,
+    split: str = "even",
 ) -> pd.DataFrame:
     """Bracket the breaking point of every key on each side of ``nominal`` in ``[low, high]``.
 
@@ -64,6 +68,17 @@ def search_breaking_points(
     when nominal does not, and ``non_monotone`` when a probe beyond ``breaks`` holds again (the
     level is in ``holds_again``; the first crossing from nominal is still refined). A search
     assumes monotonicity between its probes: a dip that no probe lands in is not seen.
+
+    ``split``: where a later round's levels go in an open bracket. ``"even"`` splits it into
+    ``points_per_round + 1`` equal parts. ``"interpolate"`` reads the metric at the bracket's
+    ends, interpolates where it crosses the threshold (regula falsi) and probes the two levels
+    around that estimate (for a float factor ``resolution`` apart), the rest of the
+    ``points_per_round`` levels splitting the bracket evenly; with one level a round it
+    probes the estimate; with one or two, the estimate is kept within the bracket's middle
+    half, so a round shrinks it by a quarter at least, and with three or more no bracket
+    shrinks slower than ``"even"`` with two less. A graded metric (a success rate over many
+    episodes) often closes the bracket a round after its first interior value.
+    The same inputs give the same probes either way.
 
     ``keys``: one tuple per key, matching ``key_names`` (a bare value when there is one name).
     ``known``: metric values already evaluated, ``{(key, level): value}`` (finished cells of an
@@ -92,6 +107,8 @@ def search_breaking_points(
         raise SearchError("points_per_round", f"expected an integer >= 1, got {points_per_round!r}")
     if not math.isfinite(threshold):
         raise SearchError("threshold", f"expected a finite number, got {threshold}")
+    if split not in SPLITS:
+        raise SearchError("split", f"expected one of {', '.join(SPLITS)}, got {split!r}")
     values: dict[Key, dict[Level, float]] = {key: {} for key in keyed}
     cache = {(_as_key(key, names), level): value for (key, level), value in (known or {}).items()}
 
@@ -114,7 +131,16 @@ def search_breaking_points(
                     points = [nom, end[side], *interior(nom, end[side])]
                 else:
                     b = _side_bracket(values[key], side, nom, threshold)
-                    points = [] if _closed(b, res) else interior(b.holds, b.breaks)
+                    if _closed(b, res):
+                        points = []
+                    elif split == "interpolate":
+                        seen = values[key]
+                        points = _guided(
+                            b.holds, b.breaks, seen[b.holds], seen[b.breaks], threshold,
+                            points_per_round, integer, res,
+                        )  # fmt: skip
+                    else:
+                        points = interior(b.holds, b.breaks)
                     if not points:  # closed, or a float bracket too narrow to split
                         open_sides.discard((key, side))
                         continue
@@ -207,6 +233,34 @@ def _side_bracket(
 
 def _closed(b: Bracket, resolution: float) -> bool:
     return math.isnan(b.holds) or math.isnan(b.breaks) or abs(b.breaks - b.holds) <= resolution
+
+
+def _guided(
+    h: Level, b: Level, vh: float, vb: float, threshold: float, k: int, integer: bool, res: float
+) -> list[Level]:
+    """``split = "interpolate"``: up to ``k`` levels strictly inside ``(h, b)``, the two around
+    the threshold's linear crossing first, then an even split (see
+    :func:`search_breaking_points`)."""
+    share = (vh - threshold) / (vh - vb) if vh > vb else 0.5
+    share = min(max(share, 0.0), 1.0)
+    if k <= 2:
+        share = min(max(share, 0.25), 0.75)  # a round shrinks the bracket by a quarter at least
+    guess = float(h) + (float(b) - float(h)) * share
+    step = 1 if b > h else -1
+    if integer:
+        near = int(h) + int(guess - int(h))  # truncated towards h
+        around = [near, near + step] if k > 1 else [round(guess)]
+    else:
+        half = step * res / 2
+        around = [guess - half, guess + half] if k > 1 else [guess]
+    inside = [p for p in around if (p - h) * step > 0 and (b - p) * step > 0]
+    points = list(dict.fromkeys(inside[:k]))
+    for p in _interior(h, b, max(k - len(points), 0) if k > 2 else 0, integer):
+        if p not in points:
+            points.append(p)
+    if not points:
+        points = _interior(h, b, 1, integer)
+    return points[:k] if k > 1 else points[:1]
 
 
 def _interior(h: Level, b: Level, k: int, integer: bool) -> list[Level]:

@@ -21,7 +21,7 @@ COMPETENCE_COLUMNS: dict[str, str] = {
     "algorithm": "string",
     "train_seed": "Int64",  # <NA> for a deterministic design (one design, one row)
     "episodes": "int64",  # nominal evaluation episodes the row is computed from
-    "nominal_success": "float64",  # share of nominal episodes that reached the time limit
+    "nominal_success": "float64",  # share of nominal episodes that succeed (NaN: none defined)
     "nominal_return": "float64",  # mean nominal return
     "competent": "bool",  # the gate's metric >= its threshold
     "train_steps": "Int64",  # env steps trained (the curve's last ``timesteps``; <NA>: none)
@@ -44,6 +44,22 @@ def _gate(gate: Any) -> tuple[bool, str, float]:
     if threshold is None:
         raise ValueError("competence threshold: expected a number, got None")
     return bool(enabled), str(metric), float(threshold)
+
+
+def undefined_metric(metric: str, env: Any) -> str | None:
+    """Why ``metric`` ("success" or "return") cannot judge episodes of ``env`` (a study's env
+    spec), or None where it can: every env defines a return; only some define success."""
+    if metric != "success":
+        return None
+    from robustlab.study.environments import success_rule
+
+    if success_rule(env) is not None:
+        return None
+    return (
+        f"{env.id!r} defines no success; declare one in the env table "
+        "(success = { return_at_least = ... } or { reached_truncation = true }), or give "
+        'metric = "return" with a threshold in return units'
+    )
 
 
 def gate_metric(gate: Any, success: float, mean_return: float) -> float:
@@ -75,6 +91,7 @@ def competence_table(
     gate: Any,
     algorithms: Mapping[str, Any] | None = None,
     curves: pd.DataFrame | None = None,
+    trained_steps: Mapping[tuple[str, int], int] | None = None,
 ) -> pd.DataFrame:
     """One row per policy (agent × training seed; one per deterministic design) with its
     nominal success rate, nominal mean return, whether it passes ``gate``, and its training
@@ -85,8 +102,9 @@ def competence_table(
     manifest's ``competence`` dict (``metric``, ``threshold``, ``enabled``; a disabled gate
     marks every policy competent). ``algorithms``: algorithm name -> registry entry (or a bool,
     "one design"), default :data:`robustlab.agents.ALGORITHMS`. ``curves``: rows of
-    ``curves.parquet``; ``train_steps`` is each seed's last ``timesteps`` (<NA> without one,
-    e.g. LQR). Columns: :data:`COMPETENCE_COLUMNS`, ordered by agent then seed.
+    ``curves.parquet``; ``train_steps`` is ``trained_steps[(agent, seed)]`` where given (what
+    training recorded), else each seed's last curve ``timesteps`` (<NA> without one, e.g. LQR).
+    Columns: :data:`COMPETENCE_COLUMNS`, ordered by agent then seed.
     """
     _gate(gate)  # a malformed gate is an error even for an empty table
     rows = episodes[episodes["condition"] == NOMINAL]
@@ -96,6 +114,7 @@ def competence_table(
     if curves is not None and len(curves):
         last = curves.sort_values("timesteps").groupby(["agent", "train_seed"])["timesteps"]
         steps = {(str(a), int(s)): int(v) for (a, s), v in last.last().items()}
+    steps.update(trained_steps or {})
     out = []
     for (agent, seed), group in rows.groupby(["agent", "train_seed"], sort=True):
         algorithm = str(group["algorithm"].iloc[0])

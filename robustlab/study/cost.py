@@ -33,9 +33,11 @@ EVAL_RATES: dict[str, Rate] = {
 }
 """Evaluation env-steps per second per worker, by algorithm (:attr:`Algorithm.eval_rate`)."""
 
-BASE_BYTES = 512 * 2**20
-"""A worker before its first batch: Python with robustlab, numpy, torch and Stable-Baselines3
-loaded and a policy in memory. Measured peak RSS 404–496 MB (LQR, LQG, REINFORCE, PPO, SAC)."""
+BASE_BYTES = 576 * 2**20
+"""A worker before its first batch: Python with robustlab, numpy, torch, Stable-Baselines3 and
+numba's compiled kernels loaded and a policy in memory. Measured peak RSS 440 MB after import and
+ten batched steps (LQR, PPO, SAC alike), and 561 MB after 200,000 short LQR episodes in batches
+of 1024 (``tests/study/test_runner_memory.py``; 404–496 MB before the numba kernels)."""
 
 DEFAULT_SLOT_BYTES = 8192
 """Per slot for a policy whose entry states no :attr:`Algorithm.slot_bytes` (the largest
@@ -90,7 +92,8 @@ class StudyCost:
     episodes: int
     """Episodes to evaluate (cells to evaluate × episodes per cell)."""
     train_env_steps: int
-    """Training env-steps (REINFORCE counted at full-length episodes: an upper bound)."""
+    """Training env-steps at most: SB3 budgets rounded up to whole rollouts, REINFORCE at
+    full-length episodes, and no early stop (`stop_at`) assumed."""
     eval_env_steps: int
     """Evaluation env-steps at most (every episode at its time limit)."""
     train_s: float
@@ -177,9 +180,9 @@ def estimate_cost(
         steps, peak = _training(agent, horizons[agent.name][0])
         train_steps += steps
         train_peak = max(train_peak, peak)
-        rate = ALGORITHMS[agent.algo].train_rate
+        rate = _train_rate(agent)
         if rate is not None and steps:
-            rates[f"train {agent.algo}"] = rate
+            rates[_rate_label(agent, rate)] = rate
             task = (cell.agent,) if trains_in_lockstep(agent.algo) else (cell.agent, cell.seed)
             train_tasks[task] += steps / rate.env_steps_per_s
 
@@ -256,15 +259,39 @@ def _eval_batch(
 
 
 def _training(agent, limit: int | None) -> tuple[int, int]:
-    """Env-steps of training one seed of ``agent``, and the memory it adds beyond the base."""
+    """Env-steps of training one seed of ``agent``, and the memory it adds beyond the base.
+
+    A step budget is priced as the steps training will take at most: ``trained_timesteps()``
+    where the config has it (SB3 rounds ``timesteps`` up to whole rollouts: PPO's 50000 at 8
+    envs × 64 ``n_steps`` trains 50176), else ``timesteps``; an episode budget at full-length
+    episodes. Both are upper bounds when ``stop_at`` may stop training earlier."""
     entry = ALGORITHMS[agent.algo]
     if entry.classical:  # designed from the model: no env-steps
         return 0, 0
     config = algorithm_config(agent)
-    steps = getattr(config, "timesteps", None)
+    trained = getattr(config, "trained_timesteps", None)
+    steps = trained()[0] if callable(trained) else getattr(config, "timesteps", None)
     if steps is None:
         steps = getattr(config, "episodes", 0) * (limit or 1)
     return int(steps), entry.training_bytes(config)
+
+
+def _train_rate(agent) -> Rate | None:
+    """The training speed of ``agent``: the one measured for its very settings where its config
+    has one (``measured_train_rate()``), else its algorithm's."""
+    measured = getattr(algorithm_config(agent), "measured_train_rate", None)
+    found = measured() if callable(measured) else None
+    if found is not None:
+        return Rate(*found)
+    return ALGORITHMS[agent.algo].train_rate
+
+
+def _rate_label(agent, rate: Rate) -> str:
+    """``train <algo>``, or ``train <algo> (<agent>'s settings)`` for a rate measured for an
+    agent's settings."""
+    if rate == ALGORITHMS[agent.algo].train_rate:
+        return f"train {agent.algo}"
+    return f"train {agent.algo} ({agent.name}'s settings)"
 
 
 def _widths(env_id: str) -> tuple[int, int]:

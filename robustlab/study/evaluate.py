@@ -68,7 +68,10 @@ def evaluate(
     Returns one row per episode: ``episode``, ``return``, ``length``, ``success`` (reached the
     time limit without terminating), ``failure`` ("" on success, else the env's reason or
     "terminated"), ``rms_x``, ``rms_x_dot``, ``rms_theta``, ``rms_theta_dot`` (of the true
-    state, NaN for envs without one) and ``effort`` (RMS force in N, or RMS action). The table
+    state, NaN for envs without one), ``effort`` (RMS force in N, or RMS action) and, from a
+    plant behind :mod:`robustlab.plant` (its step infos), ``deadline_misses`` (count),
+    ``latency_mean_s`` and ``latency_max_s`` (the measured step round trip, s; 0 and NaN for
+    envs that measure none). The table
     is the same for every ``max_batch`` (deterministic policies); use :func:`iter_evaluate` to
     hold only one batch of rows at a time.
     """
@@ -108,6 +111,85 @@ def evaluate_levels(
     ]
 
 
+class PolicyGroups:
+    """Several policies side by side in one batched env, each acting on its own slots.
+
+    ``slots[i]`` (ascending slot indices) are policy ``i``'s: ``act`` passes each policy its
+    slots' observations only and ``reset`` its slots' mask, so a stateful policy (LQG's
+    filter) holds exactly the state it would hold alone in an env of its slots.
+    """
+
+    algo = "policy_groups"
+
+    def __init__(self, policies: Sequence[Policy], slots: Sequence[np.ndarray]):
+        self.policies = list(policies)
+        self.slots = [np.asarray(s, dtype=np.int64) for s in slots]
+
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        parts = [p.act(obs[s], deterministic=deterministic) for p, s in self._pairs()]
+        parts = [np.asarray(a) for a in parts]
+        out = np.empty((len(obs), *parts[0].shape[1:]), dtype=np.result_type(*parts))
+        for (_, s), actions in zip(self._pairs(), parts, strict=True):
+            out[s] = actions
+        return out
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        for policy, s in self._pairs():
+            policy.reset(None if mask is None else np.asarray(mask)[s])
+
+    def seed(self, seed: int) -> None:
+        for policy in self.policies:
+            policy.seed(seed)
+
+    def save(self, directory) -> None:
+        raise TypeError("PolicyGroups is an evaluation view of several policies; save each")
+
+    def _pairs(self):
+        return zip(self.policies, self.slots, strict=True)
+
+
+def evaluate_groups(
+    groups: Sequence[tuple[Policy, Perturbations]],
+    make_base: Callable[[int], gym.vector.VectorEnv],
+    episodes: int,
+    seed: int,
+    deterministic: bool = True,
+) -> list[pd.DataFrame]:
+    """Groups of (policy, perturbation stack) side by side in one batched env: as
+    :func:`evaluate_levels`, but each group may drive its own policy (the probes of every
+    agent and seed at one search round). Group ``g`` runs in slots ``[g·episodes,
+    (g+1)·episodes)``, its episode ``i`` seeded ``seed + i``; a policy named by several groups
+    acts once a step on all of their slots. Returns one frame per group, as
+    :func:`evaluate_levels` does; the same rows where every group has one policy (with the
+    mean/greedy action). Call it where ``can_share_env`` holds for the stacks and all the
+    policies act in the env ``make_base`` builds.
+    """
+    from robustlab.wrappers import apply_perturbation_groups
+
+    stacks = [stack for _, stack in groups]
+    order: dict[int, int] = {}
+    policies: list[Policy] = []
+    slots: list[list[np.ndarray]] = []
+    for g, (policy, _) in enumerate(groups):
+        i = order.setdefault(id(policy), len(policies))
+        if i == len(policies):
+            policies.append(policy)
+            slots.append([])
+        slots[i].append(np.arange(g * episodes, (g + 1) * episodes))
+    acting = PolicyGroups(policies, [np.concatenate(s) for s in slots])
+    envs = apply_perturbation_groups(make_base(len(stacks) * episodes), stacks, episodes)
+    try:
+        seeds = [seed + i for _ in stacks for i in range(episodes)]
+        rows = rollout(acting, envs, seeds, deterministic)
+    finally:
+        envs.close()
+    rows["episode"] = rows["episode"] % episodes
+    return [
+        rows.iloc[g * episodes : (g + 1) * episodes].reset_index(drop=True)
+        for g in range(len(stacks))
+    ]
+
+
 def rollout(
     policy: Policy, envs: gym.vector.VectorEnv, seeds: Sequence[int], deterministic: bool = True
 ) -> pd.DataFrame:
@@ -127,6 +209,7 @@ def rollout(
     failure = np.full(episodes, "", dtype=object)
     state_sq = np.zeros((episodes, 4))
     effort_sq = np.zeros(episodes)
+    timing = _PlantTiming(episodes)
     while active.any():
         actions = policy.act(obs, deterministic=deterministic)
         obs, rewards, terminated, truncated, info = envs.step(actions)
@@ -138,6 +221,7 @@ def rollout(
         effort_sq[active] += np.square(np.asarray(force, dtype=np.float64)[active])
         if has_state:
             state_sq[active] += np.square(base.state[active])
+        timing.add(info, active)
         ended = active & (terminated | truncated)
         if ended.any():
             success[ended] = truncated[ended] & ~terminated[ended]
@@ -163,5 +247,47 @@ def rollout(
             "rms_theta": rms_state[:, 2],
             "rms_theta_dot": rms_state[:, 3],
             "effort": np.sqrt(effort_sq / steps[:, 0]),
+            **timing.columns(),
         }
     )
+
+
+class _PlantTiming:
+    """Per-slot deadline misses and step latencies from a plant's step infos
+    (:class:`robustlab.plant.RemotePlantEnv`: ``missed_deadline``, ``latency_s``), counted
+    on the slots that step and report them; a slot that reports none keeps 0 misses and NaN
+    latencies."""
+
+    def __init__(self, episodes: int):
+        self.misses = np.zeros(episodes, dtype=np.int64)
+        self.total = np.zeros(episodes)
+        self.count = np.zeros(episodes, dtype=np.int64)
+        self.largest = np.full(episodes, -np.inf)
+
+    @staticmethod
+    def _reported(info: dict, key: str, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # a vector env's info holds the key's values and a "_key" mask of the slots that gave it
+        values = np.asarray(info[key]).reshape(-1)
+        given = np.asarray(info.get(f"_{key}", np.ones(len(active), dtype=bool))).reshape(-1)
+        return values, active & given.astype(bool)
+
+    def add(self, info: dict, active: np.ndarray) -> None:
+        if "missed_deadline" in info:
+            missed, where = self._reported(info, "missed_deadline", active)
+            self.misses[where] += missed[where].astype(bool)
+        if "latency_s" in info:
+            latency, where = self._reported(info, "latency_s", active)
+            latency = latency.astype(np.float64)
+            self.total[where] += latency[where]
+            self.count[where] += 1
+            self.largest[where] = np.maximum(self.largest[where], latency[where])
+
+    def columns(self) -> dict[str, np.ndarray]:
+        measured = self.count > 0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(measured, self.total / np.maximum(self.count, 1), np.nan)
+        return {
+            "deadline_misses": self.misses,
+            "latency_mean_s": mean,
+            "latency_max_s": np.where(measured, self.largest, np.nan),
+        }

@@ -48,7 +48,8 @@ class ReplayResult:
     trace: pd.DataFrame
     """One row per step (see :func:`replay_episode`)."""
     measures: dict[str, Any]
-    """``return``, ``length``, ``success`` and ``failure`` of the replay."""
+    """``return``, ``length``, ``success`` and ``failure`` of the replay (``success`` is None
+    on an env that defines no success)."""
     recorded: dict[str, Any] | None
     """The same measures from ``episodes.parquet`` (None where the run holds no such row)."""
     files: dict[str, Path] = field(default_factory=dict)
@@ -288,9 +289,12 @@ def replay_episode(spec: StudySpec, policy: Any, cell: EvalCell, episode: int) -
     """Run episode ``episode`` of ``cell`` alone and trace it, one row per step.
 
     Columns: ``step``, ``time_s`` (start of the step, s), the true state at the start of the
-    step (``x`` m, ``x_dot`` m/s, ``theta`` rad, ``theta_dot`` rad/s; NaN for envs without
-    one), the observation the agent acted on (``obs_<component>``), the action
-    (``action``/``action_<i>``), ``force`` (the force applied, N), ``reward``, ``terminated``,
+    step (``x`` m, ``x_dot`` m/s, ``theta`` rad, ``theta_dot`` rad/s on robustlab's
+    cart-poles; NaN on other envs, which get ``state_<i>`` where robustlab can read their
+    state: ``Pendulum-v1``'s (θ rad, θ̇ rad/s), a MuJoCo env's ``qpos`` then ``qvel``), the
+    observation the agent acted on (``obs_<component>``), the action
+    (``action``/``action_<i>``), ``force`` (the force applied, N, as the env's
+    ``info["force"]`` reports it; NaN on envs that report none), ``reward``, ``terminated``,
     ``truncated``, ``failure``, then one column per value a perturbation injected, named after
     its ``info`` key (``obs_delay`` steps in force, ``dropout_<component>`` lost readings,
     ``sensor_noise_<component>``, ``push`` N, ``drift_<parameter>`` the true value, ...).
@@ -302,7 +306,6 @@ def replay_episode(spec: StudySpec, policy: Any, cell: EvalCell, episode: int) -
     agent = spec.agent(cell.agent)
     env_spec = spec.env_of(agent)
     params = nominal_params(env_spec)
-    time_step = params.time_step if params is not None else 1.0
     seed = spec.eval.seed + episode
     envs = make_envs(env_spec, 1, cell.perturbations)
     try:
@@ -312,6 +315,9 @@ def replay_episode(spec: StudySpec, policy: Any, cell: EvalCell, episode: int) -
         base = envs.unwrapped
         state = getattr(base, "state", None)
         has_state = isinstance(state, np.ndarray) and state.shape == (1, 4)
+        single = base.envs[0].unwrapped if hasattr(base, "envs") else None
+        clock = base if single is None else single  # the twin's batched env has its own dt
+        time_step = params.time_step if params is not None else _time_step(clock)
         observed = _records(reset_info, named=has_state)
         obs_side = set(observed)
         rows: list[dict[str, Any]] = []
@@ -320,14 +326,14 @@ def replay_episode(spec: StudySpec, policy: Any, cell: EvalCell, episode: int) -
             row: dict[str, Any] = {"step": step, "time_s": step * time_step}
             true = base.state[0] if has_state else np.full(4, np.nan)
             row.update(zip(STATE_NAMES, (float(v) for v in true), strict=True))
+            if not has_state:
+                row.update(_external_state(single))
             row.update(_components("obs", np.asarray(obs)[0], has_state))
             action = policy.act(obs, deterministic=spec.eval.deterministic)
             row.update(_components("action", np.asarray(action).reshape(1, -1)[0], False))
             obs, reward, terminated, truncated, info = envs.step(action)
-            force = info.get("force")
-            if force is None:
-                force = np.asarray(action, dtype=np.float64).reshape(1, -1)[:, 0]
-            row["force"] = float(np.asarray(force, dtype=np.float64)[0])
+            force = info.get("force")  # NaN on envs that do not say what they applied
+            row["force"] = np.nan if force is None else float(np.asarray(force, np.float64)[0])
             row["reward"] = float(reward[0])
             row["terminated"] = bool(terminated[0])
             row["truncated"] = bool(truncated[0])
@@ -351,6 +357,27 @@ def replay_episode(spec: StudySpec, policy: Any, cell: EvalCell, episode: int) -
     finally:
         envs.close()
     return pd.DataFrame(rows)
+
+
+def _time_step(env: Any) -> float:
+    """One control step of an external single env, s (its ``dt``; 1 where it has none, so
+    that ``time_s`` counts steps)."""
+    dt = getattr(env, "dt", None)
+    return float(dt) if isinstance(dt, int | float) and dt > 0 else 1.0
+
+
+def _external_state(env: Any) -> dict[str, float]:
+    """``{state_<i>: ..}``: the true state of an external single env where robustlab can read
+    it (a MuJoCo env's ``qpos`` then ``qvel``, a classic-control env's ``state``), else {}."""
+    data = getattr(env, "data", None)
+    if data is not None and hasattr(data, "qpos") and hasattr(data, "qvel"):
+        values = np.concatenate([np.ravel(data.qpos), np.ravel(data.qvel)])
+    else:
+        state = getattr(env, "state", None)
+        if state is None:
+            return {}
+        values = np.ravel(np.asarray(state, dtype=np.float64))
+    return {f"state_{i}": float(v) for i, v in enumerate(values)}
 
 
 def _components(prefix: str, values: np.ndarray, named: bool) -> dict[str, Any]:
@@ -383,20 +410,29 @@ def _records(info: dict[str, Any], named: bool) -> dict[str, Any]:
     return out
 
 
-def episode_measures(trace: pd.DataFrame) -> dict[str, Any]:
+def episode_measures(trace: pd.DataFrame, env: Any = None) -> dict[str, Any]:
     """``return``, ``length``, ``success`` and ``failure`` of a trace, as the runner measures
-    them (the return summed in float64 step by step)."""
+    them: the return summed in float64 step by step, then success judged by the env's rule
+    (:func:`robustlab.study.environments.judge_success`; ``env`` is the study's env spec, None
+    for "reached the time limit without terminating"). ``success`` is None on an env that
+    defines no success."""
     total = 0.0
     for reward in trace["reward"]:
         total += reward
     last = trace.iloc[-1]
-    success = bool(last.truncated and not last.terminated)
-    return {
+    reached = bool(last.truncated and not last.terminated)
+    measures = {
         "return": float(total),
         "length": len(trace),
-        "success": success,
-        "failure": "" if success else str(last.failure),
+        "success": reached,
+        "failure": "" if reached else str(last.failure),
     }
+    if env is None:
+        return measures
+    from robustlab.study.environments import judge_success
+
+    judged = judge_success(env, pd.DataFrame([measures]))
+    return _measures(judged)
 
 
 def recorded_measures(run_dir: Path, cell: EvalCell, episode: int) -> dict[str, Any] | None:
@@ -432,10 +468,11 @@ def _measures(rows: pd.DataFrame) -> dict[str, Any] | None:
     if rows.empty:
         return None
     row = rows.iloc[0]
+    success = row["success"]
     return {
         "return": float(row["return"]),
         "length": int(row["length"]),
-        "success": bool(row["success"]),
+        "success": None if pd.isna(success) else bool(success),  # None: the env defines none
         "failure": str(row["failure"]),
     }
 
@@ -454,6 +491,10 @@ def trace_figure(trace: pd.DataFrame, title: str):
         (("x", "cart position x, m"), ("x_dot", "cart velocity ẋ, m/s")),
         (("theta", "pole angle θ, rad"), ("theta_dot", "pole rate θ̇, rad/s")),
     )
+    if trace["x"].isna().all():  # not a cart-pole: its own state, and what the agent saw
+        _plot_columns(axes[0], t, trace, "state_", "true state")
+        _plot_columns(axes[1], t, trace, "obs_", "observation")
+        panels = ()
     for ax, pair in zip(axes, panels, strict=False):
         for (column, label), colour in zip(pair, ("C0", "C1"), strict=True):
             ax.plot(t, trace[column], color=colour, label=label)
@@ -465,7 +506,8 @@ def trace_figure(trace: pd.DataFrame, title: str):
     for column in actions:
         if trace[column].dtype.kind == "f":
             axes[2].plot(t, trace[column], label=column.replace("_", " "))
-    axes[2].plot(t, trace["force"], color="k", lw=0.8, label="force applied, N")
+    if trace["force"].notna().any():
+        axes[2].plot(t, trace["force"], color="k", lw=0.8, label="force applied, N")
     if "push" in trace:
         axes[2].plot(t, trace["push"], color="C3", lw=0.8, label="push, N")
     axes[2].legend(loc="upper left", fontsize="small")
@@ -473,6 +515,18 @@ def trace_figure(trace: pd.DataFrame, title: str):
     axes[2].set_xlabel("time, s")
     fig.suptitle(title, fontsize="medium")
     return fig
+
+
+def _plot_columns(ax: Any, t: pd.Series, trace: pd.DataFrame, prefix: str, what: str) -> None:
+    """Every ``<prefix>…`` column of the trace on one panel (an env's own units)."""
+    columns = [c for c in trace.columns if c.startswith(prefix) or c == prefix.rstrip("_")]
+    for column in columns:
+        if trace[column].dtype.kind == "f":
+            ax.plot(t, trace[column], lw=0.9, label=column.replace("_", " "))
+    if columns:
+        ax.legend(loc="upper left", fontsize="small")
+    ax.set_ylabel(what)
+    ax.grid(alpha=0.3)
 
 
 def _label(cell: EvalCell, episode: int) -> str:
@@ -534,7 +588,12 @@ def replay(
 
     run_dir = Path(run_dir)
     spec = read_run(run_dir)
+    if level is None and condition in spec.eval.plants:
+        level = 0.0  # an [eval] plants condition's one level
     cell = find_cell(spec, run_dir, agent, condition, level, level_2, seed, candidate)
+    from robustlab.study.plants import plant_spec
+
+    spec = plant_spec(spec, cell.condition)  # an [eval] plants cell runs on its plant
     episodes = spec.eval.episodes
     if not 0 <= episode < episodes:
         raise StudyError(
@@ -563,7 +622,7 @@ def replay(
         episode,
         spec.eval.seed + episode,
         trace,
-        episode_measures(trace),
+        episode_measures(trace, spec.env_of(spec.agent(cell.agent))),
         recorded_measures(run_dir, cell, episode),
     )
     target = path_inside(run_dir, "replays") if out is None else Path(out)

@@ -34,7 +34,7 @@ from robustlab.results import (
     WORST_CASE,
     WORST_CASE_RESULT_COLUMNS,
 )
-from robustlab.study import store
+from robustlab.study import incremental, store
 from robustlab.study.errors import RunFault, StudyError, os_faults
 from robustlab.study.executors import make_executor
 from robustlab.study.plan import (
@@ -45,6 +45,13 @@ from robustlab.study.plan import (
     plan_study,
     stable_hash,
     trains_in_lockstep,
+)
+from robustlab.study.plants import (
+    IDENTIFIED,
+    identify_plant,
+    plant_spec,
+    with_identified,
+    without_identified,
 )
 from robustlab.study.spec import StudySpec, load_study
 from robustlab.study.tasks import (
@@ -63,11 +70,21 @@ _PACKAGES = (
 
 
 def spec_hash(spec: StudySpec) -> str:
-    """The hash that identifies a study's resolved spec (a study without worst cases hashes
-    as before they existed, so its run folders stay valid)."""
-    resolved = spec.resolved()
+    """The hash that identifies a study's resolved spec (a study without worst cases, crossed
+    sweeps or ``[eval] plants`` hashes as before they existed, so its run folders stay valid)."""
+    resolved = without_identified(spec).resolved()  # as written: identified values apart
     if not resolved.get("worst_case"):
         resolved.pop("worst_case", None)
+    if not resolved["eval"].get("plants"):  # nor one without [eval] plants or [identify]
+        resolved["eval"].pop("plants", None)
+    if resolved.get("identify") is None:
+        resolved.pop("identify", None)
+    for table in [*(resolved.get("sweeps") or []), *(resolved.get("searches") or [])]:
+        if not table.get("space"):
+            table.pop("space", None)
+    for table in resolved.get("searches") or []:
+        if table.get("split") == "even":
+            table.pop("split", None)
     return stable_hash(resolved, 20)
 
 
@@ -167,7 +184,12 @@ class StudyRun:
         # The model cache is its own root (it may be a link to a cache shared across disks):
         # every entry written in it is checked to lie inside it.
         self.cache_dir = self.runs_root / ".cache" / "models"
-        self.plan: Plan = plan_study(spec)
+        # params_from = "identify": the envs take [identify]'s result once it is there
+        self.spec = spec = with_identified(spec, self._path(IDENTIFIED))
+        try:
+            self.plan: Plan = plan_study(spec)  # resolves external policies' files
+        except StudyError as error:
+            raise StudyError(source, error.field, error.expected) from None
         self.hash = spec_hash(spec)
         self.quiet = quiet
         self.train_missing = train_missing
@@ -175,6 +197,8 @@ class StudyRun:
         self._executor = None
         if not inspect_only:
             self._check_existing(restart)
+            if self.cache_dir.is_dir():
+                incremental.check_cache_schema(self.cache_dir, source)
 
     def _path(self, *parts: str) -> Path:
         return path_inside(self.run_dir, *parts)
@@ -203,17 +227,27 @@ class StudyRun:
                     "deletes nothing in it; move the folder away or give the study another name",
                 )
             return
+        if not restart:
+            incremental.check_run_schema(manifest, self.run_dir, self.source)
+        elif manifest.get("schema_version", 1) != incremental.RUN_SCHEMA_VERSION:
+            self._discard()
+            return
         if manifest.get("spec_hash") == self.hash:
             return
         if restart:
             self._discard()
             return
+        lockstep = {a.name for a in self.spec.agents if trains_in_lockstep(a.algo)}
+        new = incremental.reuse_record(self.spec, self.plan)
+        conflict = incremental.reuse_conflict(manifest.get("reuse") or {}, new, lockstep)
+        if conflict is None:
+            return  # the changed study reuses every cell it shares with the folder
         raise StudyError(
             self.source,
             "",
             f"{self.run_dir} holds results of a different version of this study "
-            f"(spec hash {manifest.get('spec_hash')}, now {self.hash}); rerun with --restart "
-            "to discard them, or give the study another name",
+            f"(spec hash {manifest.get('spec_hash')}, now {self.hash}): {conflict}; rerun "
+            "with --restart to discard them, or give the study another name",
         )
 
     def _discard(self) -> None:
@@ -222,7 +256,9 @@ class StudyRun:
         The quarantine is kept too: it holds what was found damaged, as evidence.
         """
         own = [self._path(store.MANIFEST)]
-        for name in (store.EPISODES, store.CURVES, store.SEARCHES, store.WORST_CASES):
+        for name in (
+            store.EPISODES, store.CURVES, store.SEARCHES, store.WORST_CASES, store.CONDITIONS
+        ):  # fmt: skip
             own += [self._path(name), store.sidecar(self._path(name))]
         for folder in ("cells", "curves"):
             for pattern in ("*.parquet", f"*.parquet{store.SIDECAR}", ".*.tmp"):
@@ -275,6 +311,14 @@ class StudyRun:
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "timings": {},
         }
+        # An incremental run replaces the spec it extends; the reuse record keeps what every
+        # cell in the folder was computed with.
+        manifest["spec"] = self.spec.resolved()
+        manifest["spec_hash"] = self.hash
+        manifest["schema_version"] = incremental.RUN_SCHEMA_VERSION
+        manifest["reuse"] = incremental.merge_reuse(
+            manifest.get("reuse"), incremental.reuse_record(self.spec, self.plan)
+        )
         manifest["versions"] = _versions()
         manifest["git_revision"] = _git_revision()
         manifest["level_labels"] = level_labels(self.spec)
@@ -347,6 +391,11 @@ class StudyRun:
         A damaged cached model is quarantined and retrained (or refused when training is off).
         """
         self.record()
+        incremental.check_cache_schema(self.cache_dir, self.source)
+        if self.spec.identify is not None:
+            identify_plant(self.spec, self._path(IDENTIFIED))  # once: kept on reruns
+            self.spec = with_identified(self.spec, self._path(IDENTIFIED))
+            self.plan = plan_study(self.spec)  # model keys of the identified values
         start = time.perf_counter()
         missing = []
         for cell, finding in zip(self.plan.train, self._model_findings(), strict=True):
@@ -450,14 +499,14 @@ class StudyRun:
             groups[(cell.agent, cell.seed, cell.condition)].append(cell)
         tasks = [
             EvalTask(
-                self.spec,
+                plant_spec(self.spec, condition),  # an [eval] plants condition: on its plant
                 agent,
                 seed,
                 str(self._path("models", agent, f"seed_{seed}")),
                 tuple(cells),
                 str(cells_dir),
             )
-            for (agent, seed, _), cells in groups.items()
+            for (agent, seed, condition), cells in groups.items()
         ]
         episodes = self.spec.eval.episodes
         failed: dict[str, str] = {}
@@ -529,14 +578,12 @@ class StudyRun:
     @_memory_faults
     def search(self) -> None:
         """Run every ``[[searches]]`` on every policy (agent × design seed) and write
-        ``searches.parquet``; finished probes are kept and not evaluated again."""
-        from robustlab.study.searches import SearchTask, run_search_task, search_frame
+        ``searches.parquet``; finished probes are kept and not evaluated again. One task per
+        search (and env) runs a round's probes of all policies side by side."""
+        from robustlab.study.searches import run_search_task, search_frame, search_tasks
 
-        tasks = [
-            SearchTask(self.spec, str(search.name), *self._policy(cell), str(self.run_dir))
-            for search in self.spec.searches
-            for cell in self.plan.train
-        ]
+        policies = [self._policy(cell) for cell in self.plan.train]
+        tasks = search_tasks(self.spec, policies, str(self.run_dir))
         self._run_policy_tasks(
             "search", tasks, run_search_task, lambda t: t.search, search_frame, store.SEARCHES
         )
@@ -585,7 +632,9 @@ class StudyRun:
 
         def done(task, result) -> None:
             if isinstance(result, OutOfMemory):
-                where = f"{task.agent}__seed{task.seed}__{name_of(task)}"
+                where = getattr(task, "label", None) or (
+                    f"{task.agent}__seed{task.seed}__{name_of(task)}"
+                )
                 failed[where] = next(iter(result.failed.values()), result.reason)
             else:
                 rows[index[id(task)]] = result
@@ -704,8 +753,15 @@ class StudyRun:
 
     @_memory_faults
     def collect(self) -> None:
-        """Merge the plan's cells into ``episodes.parquet``, and ``curves.parquet``."""
+        """Merge the plan's cells into ``episodes.parquet``, and ``curves.parquet``; write
+        ``conditions.parquet`` (every condition's factors, by ``condition_id``)."""
+        from robustlab.study.conditions import upgrade_cells, write_conditions
+        from robustlab.study.plants import upgrade_plant_columns
+
+        upgrade_plant_columns(self.spec, self.run_dir)  # written before deadline_misses, ...
+        upgrade_cells(self.spec, self.run_dir)  # cells written before condition_id existed
         store.write_results(self.run_dir, self.result_cell_ids())
+        write_conditions(self.spec, self.run_dir)
 
 
 def open_study(study: str | Path | StudySpec, **options: Any) -> StudyRun:
@@ -749,6 +805,13 @@ def verify_run(run_dir: str | Path) -> list[Finding]:
         raise StudyError(str(run_dir), "", f"holds the run of study {spec.name!r}")
     run = StudyRun(spec, str(manifest_path), runs_root=run_dir.parent, inspect_only=True)
     found = []
+    schema = manifest.get("schema_version", 1)
+    if schema != incremental.RUN_SCHEMA_VERSION:
+        problem = (
+            f"written with run-folder schema {schema}; this robustlab writes "
+            f"{incremental.RUN_SCHEMA_VERSION}"
+        )
+        found.append(Finding("manifest", manifest_path, problem, _REFUSED))
     if manifest["spec_hash"] != run.hash:
         problem = f"spec hash {manifest['spec_hash']} differs from this robustlab's {run.hash}"
         found.append(Finding("manifest", manifest_path, problem, _REFUSED))

@@ -1,11 +1,12 @@
 """A study's ``[[searches]]``: validated, planned per (agent, design seed), run as tasks.
 
 Each search brackets one factor's breaking point with :func:`robustlab.search.
-search_breaking_points`. A task searches one policy: every probe of a round runs side by side
-in one batched env (``evaluate_levels``, common random numbers) and is written as an atomic,
-checksummed cell of kind ``"search"``, so a rerun passes the finished probes as ``known`` and
-evaluates only what is missing. Probes of different policies cannot share one env (a rollout
-drives one policy), so tasks are per policy and the executor runs them side by side.
+search_breaking_points` (a crossed search: once per combination of its held factors' levels).
+A task searches every policy that acts in one env: every probe of a round, of all agents and
+seeds, runs side by side in one batched env, each policy driving its own slots
+(``evaluate_groups``, common random numbers), and is written as an atomic, checksummed cell of
+kind ``"search"``, so a rerun passes the finished probes as ``known`` and evaluates only what
+is missing. The executor runs the searches side by side.
 """
 
 from __future__ import annotations
@@ -182,14 +183,24 @@ def check_searches(spec: StudySpec, source: str) -> tuple[SearchSpec, ...]:
     out = []
     for i, search in enumerate(spec.searches):
         where = f"searches[{i}]"
-        if search.perturbation not in PERTURBATIONS:
+        if search.space:
+            j = _check_space(spec, search, source, where)
+            searched, at = search.space[j], f"{where}.space[{j}]"
+        else:
+            for key in ("perturbation", "factor", "range"):
+                if not getattr(search, key):
+                    raise StudyError(
+                        source, f"{where}.{key}", "required but missing (or give a space)"
+                    )
+            searched, at = search, where
+        if searched.perturbation not in PERTURBATIONS:
             raise StudyError(
                 source,
-                f"{where}.perturbation",
-                f"unknown perturbation {search.perturbation!r}; known: "
+                f"{at}.perturbation",
+                f"unknown perturbation {searched.perturbation!r}; known: "
                 f"{', '.join(sorted(PERTURBATIONS))} (searches take a registry perturbation)",
             )
-        name = search.name or search.perturbation
+        name = search.name or default_search_name(search)
         if name in taken:
             what = "the nominal condition" if name == NOMINAL else "a sweep or another search"
             raise StudyError(
@@ -199,7 +210,7 @@ def check_searches(spec: StudySpec, source: str) -> tuple[SearchSpec, ...]:
             )
         taken.add(name)
         low, high, integer, _ = check_factor_range(
-            search, source, where, "searched outwards from it"
+            searched, source, at, "searched outwards from it"
         )
         resolution = search.resolution
         if resolution is None:
@@ -212,9 +223,106 @@ def check_searches(spec: StudySpec, source: str) -> tuple[SearchSpec, ...]:
                 f"got {resolution}",
             )
         check_threshold(search, source, where)
-        _check_search_horizons(spec, search, source, where)
+        _check_search_horizons(spec, searched, source, at)
         out.append(search.model_copy(update={"name": name, "resolution": float(resolution)}))
     return tuple(out)
+
+
+def default_search_name(search: SearchSpec) -> str:
+    """A search's default name: its perturbation's, or for a crossed search its perturbations'
+    (the searched one first) joined by ``_x_``."""
+    if not search.space:
+        return search.perturbation
+    first = [e.perturbation for e in search.space if e.range is not None]
+    return "_x_".join(dict.fromkeys([*first, *(e.perturbation for e in search.space)]))
+
+
+def _check_space(spec: StudySpec, search: SearchSpec, source: str, where: str) -> int:
+    """Validate a crossed search's ``space``; returns the index of its searched entry."""
+    from robustlab.config import known_keys, unknown_keys_message
+    from robustlab.study.levels import crossed_label
+    from robustlab.wrappers import PERTURBATIONS, validate_arguments
+
+    mixed = [k for k in ("perturbation", "factor", "range", "arguments") if getattr(search, k)]
+    if mixed:
+        raise StudyError(
+            source,
+            where,
+            "give either space (a crossed search) or perturbation, factor and range; got space "
+            f"and {', '.join(mixed)}",
+        )
+    if len(search.space) < 2:
+        raise StudyError(
+            source,
+            f"{where}.space",
+            "expected at least two factors, one with a range (searched) and others with "
+            "levels; search one factor with perturbation, factor and range",
+        )
+    ranged = [j for j, e in enumerate(search.space) if e.range is not None]
+    if len(ranged) != 1:
+        raise StudyError(
+            source,
+            f"{where}.space",
+            f"expected exactly one entry with a range (the searched factor), got {len(ranged)}",
+        )
+    seen: set[str] = set()
+    for j, entry in enumerate(search.space):
+        at = f"{where}.space[{j}]"
+        if entry.perturbation not in PERTURBATIONS:
+            raise StudyError(
+                source,
+                f"{at}.perturbation",
+                f"unknown perturbation {entry.perturbation!r}; known: "
+                f"{', '.join(sorted(PERTURBATIONS))} (searches take registry perturbations)",
+            )
+        label = crossed_label(entry)
+        if label in seen:
+            raise StudyError(
+                source, f"{at}.factor", f"{label} is already in the space; give each once"
+            )
+        seen.add(label)
+        if entry.range is not None:
+            if entry.levels:
+                raise StudyError(source, at, "give range (searched) or levels (crossed), not both")
+            continue
+        if not entry.levels:
+            raise StudyError(
+                source, f"{at}.levels", "expected at least one level (or a range: the searched one)"
+            )
+        config = PERTURBATIONS[entry.perturbation].config
+        argument = entry.factor.split(".")[0]
+        if argument not in known_keys(config) and argument not in config.model_fields:
+            message = unknown_keys_message([argument], known_keys(config))
+            raise StudyError(source, f"{at}.factor", f"{entry.perturbation}: {message}")
+        for k, level in enumerate(entry.levels):
+            if not math.isfinite(level) or level < 0:
+                raise StudyError(source, f"{at}.levels[{k}]", f"expected a level >= 0, got {level}")
+            try:
+                config = validate_arguments(
+                    entry.perturbation, _with_factor(entry.arguments, entry.factor, level)
+                )
+            except (ValueError, StudyError) as error:
+                text = error.expected if isinstance(error, StudyError) else str(error)
+                raise StudyError(source, at, f"{entry.factor} = {level:g}: {text}") from None
+            _check_level_horizon(spec, entry, level, source, f"{at}.levels[{k}]")
+    return ranged[0]
+
+
+def _check_level_horizon(spec: StudySpec, entry: Any, level: float, source: str, at: str) -> None:
+    """A crossed level that reaches beyond an agent's episode (a delay longer than it) is an
+    error."""
+    from robustlab.study.spec import episode_horizon
+    from robustlab.wrappers import validate_arguments
+    from robustlab.wrappers.horizon import horizon_issues
+
+    config = validate_arguments(
+        entry.perturbation, _with_factor(entry.arguments, entry.factor, as_level_value(level))
+    )
+    for horizon in dict.fromkeys(episode_horizon(spec.env_of(a)) for a in spec.agents):
+        for issue in horizon_issues(config, *horizon):
+            if issue.error:
+                text = f"{entry.perturbation}: {issue.field}: {issue.message}"
+                raise StudyError(source, at, text)
 
 
 def _check_search_horizons(spec: StudySpec, search: SearchSpec, source: str, where: str) -> None:
@@ -240,6 +348,11 @@ def _check_search_horizons(spec: StudySpec, search: SearchSpec, source: str, whe
 # -- planning ---------------------------------------------------------------------------------
 
 
+Fixed = tuple[tuple[str, str, float], ...]
+"""A crossed search's held factors at one combination: ``(perturbation, factor, value)`` each,
+in ``space`` order (``()`` for a one-factor search)."""
+
+
 @dataclass(frozen=True)
 class SearchPlan:
     """One validated search with what its engine needs."""
@@ -247,66 +360,128 @@ class SearchPlan:
     spec: SearchSpec
     nominal: float
     integer: bool
+    combos: tuple[Fixed, ...] = ((),)
+    """Every combination of a crossed search's held levels (``((),)`` for one factor)."""
 
     @property
     def name(self) -> str:
         return str(self.spec.name)
 
+    @property
+    def searched(self) -> Any:
+        """The searched factor's table (``perturbation``, ``factor``, ``range``,
+        ``arguments``): the search itself, or its space's entry with a range."""
+        return searched_entry(self.spec)
+
     def level(self, value: float) -> int | float:
         """A level as the perturbation takes it: an int for integer factors."""
         return int(value) if self.integer else as_level_value(value)
 
-    def perturbations(self, level: float) -> Perturbations:
-        """The stack that realises ``level``: the fixed arguments with the factor set."""
-        arguments = _with_factor(self.spec.arguments, self.spec.factor, self.level(level))
-        return [(self.spec.perturbation, arguments)]
+    def perturbations(self, level: float, fixed: Fixed = ()) -> Perturbations:
+        """The stack that realises ``level`` (with a crossed search's ``fixed`` factors): the
+        fixed arguments with the factor set; crossed, one layer per perturbation."""
+        if not self.spec.space:
+            arguments = _with_factor(self.spec.arguments, self.spec.factor, self.level(level))
+            return [(self.spec.perturbation, arguments)]
+        from robustlab.study.levels import crossed_stack
 
-    def cell(self, agent: str, seed: int, level: float) -> EvalCell:
-        """The probe at ``level`` as an eval cell of kind ``"search"``."""
+        held = iter(value for _, _, value in fixed)
+        values = [level if e.range is not None else next(held) for e in self.spec.space]
+        return crossed_stack(self.spec.space, tuple(values))
+
+    def cell(self, agent: str, seed: int, level: float, fixed: Fixed = ()) -> EvalCell:
+        """The probe at ``level`` (and ``fixed``) as an eval cell of kind ``"search"``; its
+        factors: the searched one, then the fixed ones."""
+        searched = self.searched
         return EvalCell(
             agent,
             seed,
             self.name,
-            self.spec.factor,
+            searched.factor,
             float(level),
             "",
             math.nan,
-            self.perturbations(level),
+            self.perturbations(level, fixed),
             kind=SEARCH,
+            factors=((searched.perturbation, searched.factor, float(level)), *fixed),
         )
+
+
+def searched_entry(search: SearchSpec) -> Any:
+    """The searched factor's table of ``search``: itself, or its space's entry with a range."""
+    if not search.space:
+        return search
+    return next(e for e in search.space if e.range is not None)
+
+
+def fixed_json(fixed: Fixed) -> str:
+    """``searches.parquet``'s ``fixed``: ``{"<perturbation>.<factor>": value}`` as JSON."""
+    return json.dumps({f"{p}.{f}": float(v) for p, f, v in fixed})
+
+
+def fixed_of(text: str) -> Fixed:
+    """The :data:`Fixed` combination a ``fixed`` JSON names (inverse of :func:`fixed_json`)."""
+    out = []
+    for label, value in json.loads(text or "{}").items():
+        perturbation, _, factor = label.partition(".")
+        out.append((perturbation, factor, float(value)))
+    return tuple(out)
+
+
+def _combos(search: SearchSpec) -> tuple[Fixed, ...]:
+    import itertools
+
+    held = [e for e in search.space if e.range is None]
+    if not held:
+        return ((),)
+    return tuple(
+        tuple((e.perturbation, e.factor, float(v)) for e, v in zip(held, values, strict=True))
+        for values in itertools.product(*(e.levels for e in held))
+    )
 
 
 def plan_searches(spec: StudySpec) -> list[SearchPlan]:
-    """Every search of the study, with its nominal level and whether its factor is whole."""
+    """Every search of the study, with its nominal level, whether its factor is whole and the
+    combinations of its crossed levels."""
     from robustlab.wrappers import PERTURBATIONS
 
-    return [
-        SearchPlan(
-            search,
-            factor_nominal(search.perturbation, search.factor, dict(search.arguments)),
-            factor_is_integer(PERTURBATIONS[search.perturbation].config, search.factor),
+    plans = []
+    for search in spec.searches:
+        entry = searched_entry(search)
+        plans.append(
+            SearchPlan(
+                search,
+                factor_nominal(entry.perturbation, entry.factor, dict(entry.arguments)),
+                factor_is_integer(PERTURBATIONS[entry.perturbation].config, entry.factor),
+                _combos(search),
+            )
         )
-        for search in spec.searches
-    ]
+    return plans
 
 
-def rounds_bound(width: float, resolution: float, points: int) -> int:
+def rounds_bound(width: float, resolution: float, points: int, split: str = "even") -> int:
     """Most rounds one side of width ``width`` takes: each round splits the open bracket into
-    ``points + 1`` parts until it is at most ``resolution`` wide."""
+    ``points + 1`` parts until it is at most ``resolution`` wide (``split = "interpolate"``:
+    keeps at least three quarters with up to two points, else splits as ``points - 2``)."""
     if width <= resolution:
         return 1
-    return 1 + max(0, math.ceil(math.log(width / resolution) / math.log(points + 1)) - 1)
+    shrink = points + 1
+    if split == "interpolate":
+        shrink = 4 / 3 if points <= 2 else points - 1
+    return 1 + max(0, math.ceil(math.log(width / resolution) / math.log(shrink)) - 1)
 
 
 def probe_bound(search: SearchPlan) -> int:
     """An upper bound on the probes one policy's search evaluates (rounds × points, both
     sides, nominal once)."""
-    low, high = search.spec.range
+    low, high = search.searched.range
     res, k = float(search.spec.resolution or 1), search.spec.points_per_round
     total = 1  # nominal
     for width in (search.nominal - low, high - search.nominal):
         if width > 0:
-            rounds = rounds_bound(width, res, k) + (1 if search.integer and k > 1 else 0)
+            rounds = rounds_bound(width, res, k, search.spec.split) + (
+                1 if search.integer and k > 1 else 0
+            )
             total += 1 + k * rounds  # the end, then k a round (integer splits may be uneven)
     return total
 
@@ -315,7 +490,9 @@ def search_probe_bound(spec: StudySpec) -> int:
     """Most probes all the study's searches evaluate: :func:`probe_bound` per search and
     policy (agent × design seed)."""
     policies = len(search_keys(spec))
-    return sum(probe_bound(search) * policies for search in plan_searches(spec))
+    return sum(
+        probe_bound(search) * policies * len(search.combos) for search in plan_searches(spec)
+    )
 
 
 def search_keys(spec: StudySpec) -> list[tuple[str, int]]:
@@ -328,14 +505,36 @@ def search_keys(spec: StudySpec) -> list[tuple[str, int]]:
 
 @dataclass(frozen=True)
 class SearchTask:
-    """Run one search on the policy in ``model_dir`` (one agent, one design seed)."""
+    """Run one search on every policy of ``policies`` (agent, design seed, model folder), all
+    of a round's probes side by side."""
 
     spec: StudySpec
     search: str
-    agent: str
-    seed: int
-    model_dir: str
+    policies: tuple[tuple[str, int, str], ...]
     run_dir: str
+
+    @property
+    def label(self) -> str:
+        """The task's name in failure records: ``<search>`` over its policies."""
+        names = ", ".join(f"{a} seed {s}" for a, s, _ in self.policies)
+        return f"{self.search} ({names})"
+
+
+def search_tasks(
+    spec: StudySpec, policies: list[tuple[str, int, str]], run_dir: str
+) -> list[SearchTask]:
+    """One task per search and environment: every policy (agent, design seed, model folder)
+    acting in one env is searched together, so each round's probes of all of them run side by
+    side in one batched env (``[eval] max_batch`` slots at a time)."""
+    by_env: dict[str, list[tuple[str, int, str]]] = {}
+    for policy in policies:
+        env = spec.env_of(spec.agent(policy[0])).model_dump_json()
+        by_env.setdefault(env, []).append(policy)
+    return [
+        SearchTask(spec, str(search.name), tuple(group), run_dir)
+        for search in spec.searches
+        for group in by_env.values()
+    ]
 
 
 def _metric(rows: pd.DataFrame, metric: str) -> float:
@@ -343,8 +542,9 @@ def _metric(rows: pd.DataFrame, metric: str) -> float:
 
 
 def finished_probes(task: SearchTask, plan: SearchPlan) -> dict[tuple, float]:
-    """``{((agent, seed), level): metric}`` of the probe cells already written and intact;
-    a damaged one is quarantined (and so evaluated again)."""
+    """``{((agent, seed, combination), level): metric}`` of the probe cells already written and
+    intact (``combination``: the index into ``plan.combos``); a damaged one is quarantined (and
+    so evaluated again)."""
     from pathlib import Path
 
     from robustlab.paths import path_inside
@@ -354,57 +554,65 @@ def finished_probes(task: SearchTask, plan: SearchPlan) -> dict[tuple, float]:
     run_dir = Path(task.run_dir)
     cells = path_inside(run_dir, "cells")
     known: dict[tuple, float] = {}
-    prefix = f"{task.agent}__seed{task.seed}__{plan.name}__probe"
-    for path in sorted(cells.glob(f"{prefix}*.parquet")):
-        problem = store.parquet_problem(path, EPISODE_COLUMNS)
-        if problem is not None:
-            if problem != "missing":
-                store.quarantine(run_dir, path, f"cells/{path.name}", problem)
-            continue
-        rows = pd.read_parquet(path, columns=["agent", "train_seed", "condition", "level",
-                                              "success", "return"])  # fmt: skip
-        if rows.empty or set(rows.agent) != {task.agent} or set(rows.train_seed) != {task.seed}:
-            continue
-        if set(rows.condition) != {plan.name} or rows.level.nunique() != 1:
-            continue
-        level = float(rows.level.iloc[0])
-        if path.stem != probe_cell_id(task.agent, task.seed, plan.name, level):
-            continue
-        known[(task.agent, task.seed), plan.level(level)] = _metric(rows, plan.spec.metric)
+    for agent, seed, _ in task.policies:
+        prefix = f"{agent}__seed{seed}__{plan.name}__probe"
+        for path in sorted(cells.glob(f"{prefix}*.parquet")):
+            problem = store.parquet_problem(path, EPISODE_COLUMNS)
+            if problem is not None:
+                if problem != "missing":
+                    store.quarantine(run_dir, path, f"cells/{path.name}", problem)
+                continue
+            rows = pd.read_parquet(path, columns=["agent", "train_seed", "condition", "level",
+                                                  "success", "return"])  # fmt: skip
+            if rows.empty or set(rows.agent) != {agent} or set(rows.train_seed) != {seed}:
+                continue
+            if set(rows.condition) != {plan.name} or rows.level.nunique() != 1:
+                continue
+            level = float(rows.level.iloc[0])
+            for c, fixed in enumerate(plan.combos):
+                if path.stem == probe_cell_id(agent, seed, plan.name, level, fixed):
+                    known[(agent, seed, c), plan.level(level)] = _metric(rows, plan.spec.metric)
     return known
 
 
 def run_search_task(task: SearchTask) -> list[dict[str, Any]]:
-    """Search one policy; returns the result rows (one per side, as in ``searches.parquet``).
+    """Search every policy of the task; returns the result rows (one per policy, combination
+    and side, as in ``searches.parquet``).
 
-    Each round's probes are evaluated side by side, ``[eval] max_batch`` slots at a time, and
-    written as cells before the next round starts, so a kill loses at most one round.
+    Each round's probes of all the task's policies (and a crossed search's combinations) are
+    evaluated side by side in one batched env, ``[eval] max_batch`` slots at a time
+    (:func:`~robustlab.study.tasks.evaluate_policy_cells`), and written as cells before the
+    next round starts, so a kill loses at most one round.
     """
     from robustlab.agents import load_policy
     from robustlab.paths import path_inside
     from robustlab.search import search_breaking_points
-    from robustlab.study.tasks import CellsOutOfMemory, evaluate_cells, limit_threads
+    from robustlab.study.tasks import CellsOutOfMemory, evaluate_policy_cells, limit_threads
 
     limit_threads()
     plan = next(p for p in plan_searches(task.spec) if p.name == task.search)
-    search = plan.spec
-    policy = load_policy(task.model_dir)
+    search, searched = plan.spec, plan.searched
+    policies = {(agent, seed): load_policy(folder) for agent, seed, folder in task.policies}
     cells_dir = str(path_inside(task.run_dir, "cells"))
 
     def evaluate(points: list[tuple[tuple, float]]) -> list[float]:
-        cells = tuple(plan.cell(task.agent, task.seed, level) for _, level in points)
-        _, failed = evaluate_cells(task.spec, task.agent, policy, cells, cells_dir)
+        entries = [
+            (policies[agent, seed], plan.cell(agent, seed, level, plan.combos[c]))
+            for (agent, seed, c), level in points
+        ]
+        _, failed = evaluate_policy_cells(task.spec, entries, cells_dir)
         if failed:
             raise CellsOutOfMemory(failed)
         values = []
-        for cell in cells:
+        for _, cell in entries:
             rows = pd.read_parquet(path_inside(cells_dir, f"{cell.cell_id}.parquet"))
             values.append(_metric(rows, search.metric))
         return values
 
-    low, high = search.range
+    low, high = searched.range
+    keys = [(agent, seed, c) for agent, seed in policies for c in range(len(plan.combos))]
     result = search_breaking_points(
-        [(task.agent, task.seed)],
+        keys,
         evaluate,
         low=low,
         high=high,
@@ -413,23 +621,25 @@ def run_search_task(task: SearchTask) -> list[dict[str, Any]]:
         integer=plan.integer,
         resolution=float(search.resolution or 1),
         points_per_round=search.points_per_round,
-        key_names=("agent", "design_seed"),
+        key_names=("agent", "design_seed", "combination"),
+        split=search.split,
         known=finished_probes(task, plan),
     )
-    agent = task.spec.agent(task.agent)
     rows = []
     for record in result.to_dict("records"):
+        agent = task.spec.agent(record["agent"])
         rows.append(
             {
                 "study": task.spec.name,
-                "agent": task.agent,
+                "agent": agent.name,
                 "algorithm": agent.algo,
                 "search": plan.name,
-                "perturbation": search.perturbation,
-                "factor": search.factor,
+                "perturbation": searched.perturbation,
+                "factor": searched.factor,
+                "fixed": fixed_json(plan.combos[int(record["combination"])]),
                 "side": record["side"],
-                "train_seed": None if is_one_design(agent.algo) else task.seed,
-                "design_seed": task.seed,
+                "train_seed": None if is_one_design(agent.algo) else int(record["design_seed"]),
+                "design_seed": int(record["design_seed"]),
                 "nominal": plan.nominal,
                 "holds": _float(record["holds"]),
                 "breaks": _float(record["breaks"]),
@@ -461,17 +671,16 @@ def search_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
 
     frame = pd.DataFrame(rows, columns=list(SEARCH_RESULT_COLUMNS))
     frame = typed(frame, SEARCH_RESULT_COLUMNS)
-    return frame.sort_values(["search", "agent", "design_seed", "side"], kind="stable").reset_index(
-        drop=True
-    )
+    keys = ["search", "agent", "design_seed", "fixed", "side"]
+    return frame.sort_values(keys, kind="stable").reset_index(drop=True)
 
 
 def probe_ids(searches: pd.DataFrame) -> list[str]:
     """The cell ids of every probe a ``searches.parquet`` table lists."""
     out = []
     for record in searches.to_dict("records"):
+        fixed = fixed_of(record.get("fixed", "{}"))
         for level, _ in json.loads(record["probes"]):
-            out.append(
-                probe_cell_id(record["agent"], int(record["design_seed"]), record["search"], level)
-            )
+            seed = int(record["design_seed"])
+            out.append(probe_cell_id(record["agent"], seed, record["search"], level, fixed))
     return list(dict.fromkeys(out))

@@ -30,6 +30,26 @@ NameOrEmpty = Annotated[str, AfterValidator(_name_or_empty)]
 """A :data:`Name`, or the empty string for "derive it"."""
 
 
+class SuccessSpec(StrictConfig):
+    """What a successful episode is (``[env] success``); every condition given must hold."""
+
+    return_at_least: float | None = None
+    """The episode's return is >= this, in the env's return units (-200 on ``Pendulum-v1``,
+    where a swing-up that holds the pole up scores about -150)."""
+    reached_truncation: bool = False
+    """The episode reached the time limit without terminating (a survival task)."""
+
+    @pydantic.model_validator(mode="after")
+    def _some_condition(self) -> SuccessSpec:
+        if self.return_at_least is None and not self.reached_truncation:
+            raise ValueError("give return_at_least, or reached_truncation = true")
+        if self.return_at_least is not None and not math.isfinite(self.return_at_least):
+            raise ValueError(
+                f"return_at_least: expected a finite number, got {self.return_at_least}"
+            )
+        return self
+
+
 class EnvSpec(StrictConfig):
     """The environment every agent trains and is evaluated on."""
 
@@ -37,8 +57,28 @@ class EnvSpec(StrictConfig):
     """A gymnasium id; robustlab's cart-poles or any id with Box spaces for learned agents."""
     params: dict[str, float] = Field(default_factory=dict)
     """Plant parameter overrides (``CartPoleParams`` fields) for the cart-pole ids."""
+    params_from: Literal["identify"] | None = None
+    """``"identify"``: the fields the study's ``[identify]`` fits take the identified values
+    (``runs/<study>/identified.toml``), so an agent is designed on, or trained on, the
+    identified model; identification runs before training, and the values are part of the
+    model's cache key. ``params`` may set the other fields."""
     max_episode_steps: int | None = Field(default=None, ge=1)
     """Episode length limit; None keeps the id's own (500 for the cart-poles)."""
+    success: SuccessSpec | None = None
+    """What a successful episode is (``success = { return_at_least = -200 }``); None: reaching
+    the time limit without terminating on robustlab's cart-poles (survival tasks), and no
+    success defined (missing in the results, not shown in reports) on any other id."""
+
+    @pydantic.model_serializer(mode="wrap")
+    def _drop_unset_success(self, handler: Any) -> dict[str, Any]:
+        # A study that declares no success hashes as before the key existed (its run folders
+        # and cached cells stay valid).
+        data = handler(self)
+        if data.get("success", 0) is None:
+            data.pop("success")
+        if data.get("params_from", 0) is None:
+            data.pop("params_from")  # nor one that takes no identified parameters
+        return data
 
 
 class PerturbationSpec(StrictConfig):
@@ -106,10 +146,30 @@ class EvalSpec(StrictConfig):
     """Act with the mean/greedy action (the lab's protocol) rather than sampling."""
     nominal: bool = True
     """Also evaluate on the unperturbed plant (condition "nominal")."""
+    plants: dict[Name, EnvSpec] = Field(default_factory=dict)
+    """Other plants every policy is also evaluated on, by name: each is a condition of that
+    name (level 0, no perturbation) run on its own env, e.g. the hardware twin
+    ``{twin_real = {id = "robustlab/LabCartPoleTwinReal-v0"}}`` beside a sim that agents
+    train on (:mod:`robustlab.study.plants`)."""
+
+
+class CrossedFactor(StrictConfig):
+    """One factor of a crossed sweep (an entry of a sweep's ``space``)."""
+
+    perturbation: str
+    """A registry name from ``robustlab list perturbations``."""
+    factor: str
+    """The swept argument; a dotted path for nested ones (``parameters.pole_mass.end``)."""
+    levels: tuple[float, ...] = Field(min_length=1)
+    """The factor's levels, in its units (steps, s, SI units or relative factors), each >= 0."""
+    arguments: dict[str, Any] = Field(default_factory=dict)
+    """Fixed arguments of the perturbation, besides the factor; entries of one perturbation
+    act as one layer, their arguments merged."""
 
 
 class SweepSpec(StrictConfig):
-    """A perturbation swept over levels of one factor, or two factors crossed (a heatmap)."""
+    """A perturbation swept over levels of one factor, or two factors crossed (a heatmap), or
+    several perturbations' factors crossed (``space``)."""
 
     name: Name | None = None
     """The condition's name in results; default ``<perturbation>`` (or the profile's name)."""
@@ -128,6 +188,10 @@ class SweepSpec(StrictConfig):
     """The second factor's levels, with ``factor_2``."""
     profiles: tuple[Name, ...] = ()
     """Instead of a factor: profiles compared as levels 1, 2, ... (level 0 is nominal)."""
+    space: tuple[CrossedFactor, ...] = ()
+    """Instead of ``perturbation``/``factor``: two or more factors, of one or several
+    perturbations, crossed (every combination of their levels is a condition); default name
+    ``<perturbation>_x_<perturbation>...``."""
 
 
 class CompetenceSpec(StrictConfig):
@@ -148,20 +212,42 @@ _SUCCESS_GATE = 0.9
 """The default competence threshold on the nominal success rate."""
 
 
+class SearchFactor(StrictConfig):
+    """One factor of a crossed search (an entry of a search's ``space``): the searched one
+    with ``range``, or one held at each of its ``levels`` in turn."""
+
+    perturbation: str
+    """A registry name from ``robustlab list perturbations``."""
+    factor: str
+    """The argument; a dotted path for nested ones (``parameters.pole_mass.end``)."""
+    range: tuple[float, float] | None = None
+    """The searched factor's ``[low, high]`` (exactly one entry has a range)."""
+    levels: tuple[float, ...] = ()
+    """A crossed factor's levels: the search runs once per combination of them."""
+    arguments: dict[str, Any] = Field(default_factory=dict)
+    """Fixed arguments of the perturbation, besides the factor."""
+
+
 class SearchSpec(StrictConfig):
-    """A breaking-point search over one factor of one perturbation (``[[searches]]``)."""
+    """A breaking-point search over one factor of one perturbation (``[[searches]]``), or of
+    one factor with other perturbations' factors held at each combination of their levels
+    (``space``)."""
 
     name: Name | None = None
     """The search's name, its probes' ``condition`` in results; default: the perturbation's
     name. Unique across sweeps and searches."""
-    perturbation: str
-    """A registry name from ``robustlab list perturbations``."""
-    factor: str
+    perturbation: str = ""
+    """A registry name from ``robustlab list perturbations`` (required without ``space``)."""
+    factor: str = ""
     """The searched argument; a dotted path for nested ones (``parameters.pole_mass.end``)."""
-    range: tuple[float, float]
+    range: tuple[float, float] | None = None
     """``[low, high]`` in the factor's units; it holds the factor's nominal value (0 for noise,
     delay and pushes, 1 for relative plant factors) and may straddle it: then both sides of
     nominal are searched."""
+    space: tuple[SearchFactor, ...] = ()
+    """Instead of ``perturbation``/``factor``/``range``: the searched factor (the entry with a
+    ``range``) and crossed factors (entries with ``levels``); one bracket per policy, side
+    and combination of the crossed levels (``searches.parquet``'s ``fixed``)."""
     arguments: dict[str, Any] = Field(default_factory=dict)
     """Fixed arguments of the perturbation, besides the searched factor."""
     metric: Literal["success", "return"] = "success"
@@ -174,6 +260,10 @@ class SearchSpec(StrictConfig):
     integer factor (default 1, exact), else default ``(high - low) / 100``."""
     points_per_round: int = Field(default=1, ge=1, le=64)
     """Levels probed per open bracket and round, side by side (1: bisection)."""
+    split: Literal["even", "interpolate"] = "even"
+    """Where a round's levels go in an open bracket: ``"even"`` parts, or ``"interpolate"``:
+    around the threshold's crossing interpolated from the metric at the bracket's ends
+    (``robustlab.search.search_breaking_points``)."""
 
 
 class WorstCaseFactor(StrictConfig):
@@ -211,6 +301,36 @@ class WorstCaseSpec(StrictConfig):
     """Candidates evaluated side by side per round (CMA-ES's population, TPE's ask batch)."""
 
 
+class IdentifySpec(StrictConfig):
+    """System identification of a plant before training (``[identify]``,
+    :func:`robustlab.identify`): its result is written to the run folder as
+    ``identified.toml`` and shown in the report beside the values the agents use."""
+
+    env: EnvSpec
+    """The plant identified (e.g. ``{id = "robustlab/LabCartPoleTwinReal-v0"}``)."""
+    model: str | None = None
+    """The robustlab sim id whose registered parameters are the prior; default the study's
+    ``[env]`` id."""
+    episodes: int = Field(default=20, ge=1)
+    """Excitation episodes (LQR on the prior plus a PRBS)."""
+    seed: int = Field(default=0, ge=0)
+    """Episode i is reset with ``seed + i``."""
+    fields: tuple[str, ...] = ("cart_mass", "pole_half_length", "cart_friction")
+    """``CartPoleParams`` fields fitted (the rest stay at the prior's values)."""
+
+    @pydantic.field_validator("fields")
+    @classmethod
+    def _known_fields(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        from robustlab.envs.params import PARAM_NAMES
+
+        unknown = sorted(set(value) - set(PARAM_NAMES))
+        if unknown or not value:
+            raise ValueError(
+                f"expected CartPoleParams fields ({', '.join(PARAM_NAMES)}), got {list(value)}"
+            )
+        return value
+
+
 class StudySpec(StrictConfig):
     """A whole study: agents × seeds, trained once, evaluated across perturbation grids."""
 
@@ -234,6 +354,8 @@ class StudySpec(StrictConfig):
     """Worst-case and distance-to-failure searches over boxes of factors (``[[worst_case]]``)."""
     competence: CompetenceSpec = CompetenceSpec()
     """The competence gate (``[competence]``)."""
+    identify: IdentifySpec | None = None
+    """Identify a plant before training (``[identify]``); none by default."""
 
     def env_of(self, agent: AgentSpec) -> EnvSpec:
         """The environment ``agent`` trains and is evaluated on."""
@@ -280,9 +402,15 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudySpec:
         spec = StudySpec.model_validate(data)
     except pydantic.ValidationError as error:
         raise _study_error(source, format_errors(error, skip={"settings"})) from None
-    _check_agents(spec, source)
+    spec = _check_agents(spec, source)
     _check_sweeps(spec, source)
     _check_env(spec, source)
+    from robustlab.study.plants import check_identified
+
+    check_identified(spec, source)  # params_from = "identify" needs [identify]
+    from robustlab.study.environments import check_applicable
+
+    check_applicable(spec, source)  # perturbations an external env cannot take
     _check_horizons(spec, source)
     competence = _check_competence(spec, source)
     named = tuple(s.model_copy(update={"name": condition_name(s)}) for s in spec.sweeps)
@@ -307,9 +435,11 @@ def _study_error(source: str, problems: list[Problem]) -> StudyError:
     return StudyError(source, first.loc, first.text)
 
 
-def _check_agents(spec: StudySpec, source: str) -> None:
+def _check_agents(spec: StudySpec, source: str) -> StudySpec:
+    """The agents checked; returns the spec with their files' paths made absolute."""
     from robustlab.agents import ALGORITHMS
 
+    agents = list(spec.agents)
     seen: set[str] = set()
     for i, agent in enumerate(spec.agents):
         where = f"agents[{i}]"
@@ -327,10 +457,36 @@ def _check_agents(spec: StudySpec, source: str) -> None:
         except StudyError as error:
             raise StudyError(source, error.field, error.expected) from None
         _warn_budget(config, source, where)
+        agents[i] = _check_external(agent, config, source, where)
         for j, perturbation in enumerate(agent.train_perturbations):
             _check_perturbation(perturbation, source, f"{where}.train_perturbations[{j}]")
         if agent.reward is not None:
             _validate_perturbation("reward", agent.reward, source, f"{where}.reward")
+    return spec.model_copy(update={"agents": tuple(agents)})
+
+
+def _check_external(agent: AgentSpec, config: Any, source: str, where: str) -> AgentSpec:
+    """An external policy (``sb3``, ``policy``) is not trained here, and its files exist;
+    returns the agent with their paths made absolute (against the study file's folder)."""
+    from robustlab.agents import ALGORITHMS
+
+    algorithm = ALGORITHMS[agent.algo]
+    if algorithm.external:
+        for key in ("train_perturbations", "reward"):
+            if getattr(agent, key):
+                raise StudyError(
+                    source,
+                    f"{where}.{key}",
+                    f"{agent.algo} agents are loaded, not trained here, so they take no {key}",
+                )
+    folder = Path(source).parent if Path(source).is_file() else Path.cwd()
+    try:
+        updates = algorithm.check_files(config, folder)
+    except ConfigError as error:
+        raise _study_error(source, list(error.within(where).problems)) from None
+    if not updates:
+        return agent
+    return agent.model_copy(update={"settings": {**agent.settings, **updates}})
 
 
 class BudgetWarning(UserWarning):
@@ -417,7 +573,11 @@ def _check_sweeps(spec: StudySpec, source: str) -> None:
     names: set[str] = set()
     for i, sweep in enumerate(spec.sweeps):
         where = f"sweeps[{i}]"
-        if sweep.profiles:
+        if sweep.space:
+            from robustlab.study.levels import check_crossed_sweep
+
+            check_crossed_sweep(sweep, source, where)
+        elif sweep.profiles:
             if sweep.factor or sweep.levels:
                 raise StudyError(source, where, "give either profiles or factor with levels")
             for j, profile in enumerate(sweep.profiles):
@@ -498,8 +658,12 @@ def _check_competence(spec: StudySpec, source: str) -> CompetenceSpec:
                 "competence.threshold",
                 f'expected a success rate in [0, 1] for metric = "success", got {threshold}',
             )
+        from robustlab.study.competence import undefined_metric
+        from robustlab.study.environments import success_rule
+
         for env in [spec.env_of(a) for a in spec.agents]:
-            if episode_horizon(env)[0] is None:
+            rule = success_rule(env)
+            if rule is not None and rule.reached_truncation and episode_horizon(env)[0] is None:
                 raise StudyError(
                     source,
                     "competence.metric",
@@ -507,6 +671,9 @@ def _check_competence(spec: StudySpec, source: str) -> CompetenceSpec:
                     'time limit); give metric = "return" with a threshold in return units, or '
                     "set env.max_episode_steps",
                 )
+            problem = undefined_metric(gate.metric, env)
+            if problem is not None:
+                raise StudyError(source, "competence.metric", problem)
     elif threshold is None:
         raise StudyError(
             source,
@@ -565,7 +732,9 @@ def _check_horizons(spec: StudySpec, source: str) -> None:
     for i, sweep in enumerate(spec.sweeps):
         count_2 = len(sweep.levels_2) if sweep.factor_2 and sweep.levels_2 else 1
         for k, point in enumerate(sweep_points(sweep)):
-            if sweep.profiles:
+            if sweep.space:
+                where = f"sweeps[{i}].space, point {point.values}"
+            elif sweep.profiles:
                 where = f"sweeps[{i}].profiles[{k - 1}]"
             elif sweep.factor_2:
                 where = f"sweeps[{i}].levels[{k // count_2}], levels_2[{k % count_2}]"
@@ -581,6 +750,8 @@ def condition_name(sweep: SweepSpec) -> str:
         return sweep.name
     if sweep.profiles:
         return "profiles"
+    if sweep.space:
+        return "_x_".join(dict.fromkeys(f.perturbation for f in sweep.space))
     return sweep.perturbation
 
 
@@ -609,10 +780,20 @@ def _check_env(spec: StudySpec, source: str) -> None:
                 raise StudyError(
                     source, f"{where}.params", f"{error} (known: {', '.join(PARAM_NAMES)})"
                 ) from None
+    own_check = set()  # algorithms whose config says which envs it takes (env_problem)
+    for i, a in enumerate(spec.agents):
+        env_problem = getattr(algorithm_config(a), "env_problem", None)
+        if env_problem is not None:
+            own_check.add(a.name)
+            problem = env_problem(spec.env_of(a).id)
+            if problem is not None:
+                raise StudyError(source, f"agents[{i}].algo", problem)
     needs_model = [
         a.name
         for a in spec.agents
-        if ALGORITHMS[a.algo].classical and not spec.env_of(a).id.startswith("robustlab/")
+        if ALGORITHMS[a.algo].classical
+        and a.name not in own_check
+        and not spec.env_of(a).id.startswith("robustlab/")
     ]
     if needs_model:
         raise StudyError(

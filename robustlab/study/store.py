@@ -32,6 +32,8 @@ CURVES = "curves.parquet"
 SEARCHES = "searches.parquet"
 """Breaking-point brackets of the study's searches, one row per policy, search and side."""
 WORST_CASES = "worst_cases.parquet"
+CONDITIONS = "conditions.parquet"
+"""Every evaluated condition's factors, one row per condition and factor (``condition_id``)."""
 """Worst cases and distances to failure, one row per policy, worst case and method."""
 QUARANTINE = "quarantine"
 """Where damaged files are moved (``runs/<study>/quarantine/``), never deleted."""
@@ -511,7 +513,9 @@ def _write_parquet_stream(path: Path, schema: Any, tables: Iterable[Any]) -> int
     return rows
 
 
-EPISODE_SORT = ["agent", "train_seed", "kind", "condition", "level", "level_2", "episode"]
+EPISODE_SORT = [
+    "agent", "train_seed", "kind", "condition", "level", "level_2", "condition_id", "episode"
+]  # fmt: skip
 CURVE_SORT = ["agent", "train_seed", "episode"]
 
 
@@ -538,12 +542,13 @@ def write_results(run_dir: Path, cell_ids: Iterable[str] | None = None) -> tuple
 
 
 def column_means(path: Path, columns: list[str]) -> list[float]:
-    """The mean of each of ``columns`` of a Parquet table, read a row group at a time (NaN
-    for an empty table)."""
+    """The mean of each of ``columns`` of a Parquet table over its non-missing values, read a
+    row group at a time (a boolean column's mean is its share of True). NaN for a column with
+    no value: an empty table, or ``success`` on an env that defines none (all null)."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
-    sums, count = [0.0] * len(columns), 0
+    sums, counts = [0.0] * len(columns), [0] * len(columns)
     with os_faults("read", path):
         handle = pq.ParquetFile(path)
         with handle:
@@ -553,9 +558,9 @@ def column_means(path: Path, columns: list[str]) -> list[float]:
                     column = table.column(c)
                     if column.type == "bool":
                         column = pc.cast(column, "int64")
-                    sums[i] += float(pc.sum(column).as_py() or 0)
-                count += len(table)
-    return [total / count if count else float("nan") for total in sums]
+                    sums[i] += float(pc.sum(column).as_py() or 0)  # nulls skipped
+                    counts[i] += len(column) - column.null_count
+    return [total / n if n else float("nan") for total, n in zip(sums, counts, strict=True)]
 
 
 def table_keys(path: Path, columns: list[str]) -> set[tuple]:

@@ -21,9 +21,9 @@ import pandas as pd
 from robustlab.paths import path_inside
 from robustlab.results import EPISODE_COLUMNS
 from robustlab.study import store
-from robustlab.study.environments import make_envs, nominal_params
+from robustlab.study.environments import judge_success, make_envs, nominal_params
 from robustlab.study.errors import os_faults
-from robustlab.study.evaluate import evaluate_levels, iter_evaluate
+from robustlab.study.evaluate import evaluate_groups, iter_evaluate
 from robustlab.study.plan import EvalCell, TrainCell, training_perturbations
 from robustlab.study.spec import StudySpec, algorithm_config
 
@@ -146,44 +146,62 @@ def evaluate_cells(
 ) -> tuple[list[str], dict[str, str]]:
     """Evaluate ``policy`` on ``cells`` and write each cell's file; returns the ids written and
     ``{cell id: reason}`` of those that ran out of memory (see :func:`run_eval_task`)."""
+    return evaluate_policy_cells(spec, [(policy, cell) for cell in cells], cells_dir)
+
+
+def evaluate_policy_cells(
+    spec: StudySpec, entries, cells_dir: str
+) -> tuple[list[str], dict[str, str]]:
+    """Evaluate each ``(policy, cell)`` of ``entries`` (the cell names its agent) and write
+    each cell's file; returns the ids written and ``{cell id: reason}`` of those that ran out
+    of memory. Entries run side by side in one batched env, ``[eval] max_batch`` slots at a
+    time, where their perturbations share a structure and their agents one env, whatever
+    policy each drives (``evaluate_groups``: the probes of every agent and seed of a search
+    round); the rows are the same as each cell's alone."""
     from robustlab.wrappers import can_share_env
     from robustlab.wrappers.horizon import HorizonWarning
 
-    agent = spec.agent(agent_name)
-    env = spec.env_of(agent)
     episodes, seed, deterministic = spec.eval.episodes, spec.eval.seed, spec.eval.deterministic
     per_batch = max(1, spec.eval.max_batch // episodes)
     done: list[str] = []
     failed: dict[str, str] = {}
+    by_env: dict[str, list] = {}
+    for policy, cell in entries:
+        env = spec.env_of(spec.agent(cell.agent))
+        by_env.setdefault(env.model_dump_json(), []).append((policy, cell))
     with warnings.catch_warnings():
         # The study's validation has reported what reaches beyond the episode, once.
         warnings.simplefilter("ignore", HorizonWarning)
-        for start in range(0, len(cells), per_batch):
-            group = cells[start : start + per_batch]
-            stacks = [c.perturbations for c in group]
-            results = None  # None: level by level (a real perturbation error propagates)
-            try:
-                if can_share_env(stacks):
-                    results = evaluate_levels(
-                        policy, partial(make_envs, env), stacks, episodes, seed, deterministic
-                    )
-            except MemoryError as error:
-                failed.update({c.cell_id: memory_reason(error) for c in group})
-                continue
-            for i, cell in enumerate(group):
+        for mine in by_env.values():
+            env = spec.env_of(spec.agent(mine[0][1].agent))
+            for start in range(0, len(mine), per_batch):
+                group = mine[start : start + per_batch]
+                stacks = [c.perturbations for _, c in group]
+                results = None  # None: cell by cell (a real perturbation error propagates)
                 try:
-                    if results is not None:
-                        _write_cell(spec, cells_dir, agent, cell, [results[i]])
-                    else:
-                        make = partial(make_envs, env, perturbations=cell.perturbations)
-                        batches = iter_evaluate(
-                            policy, make, episodes, seed, deterministic, spec.eval.max_batch
-                        )
-                        _write_cell(spec, cells_dir, agent, cell, batches)
+                    if can_share_env(stacks):
+                        results = evaluate_groups(
+                            [(p, c.perturbations) for p, c in group],
+                            partial(make_envs, env), episodes, seed, deterministic,
+                        )  # fmt: skip
                 except MemoryError as error:
-                    failed[cell.cell_id] = memory_reason(error)
+                    failed.update({c.cell_id: memory_reason(error) for _, c in group})
                     continue
-                done.append(cell.cell_id)
+                for i, (policy, cell) in enumerate(group):
+                    agent = spec.agent(cell.agent)
+                    try:
+                        if results is not None:
+                            _write_cell(spec, cells_dir, agent, cell, [results[i]])
+                        else:
+                            make = partial(make_envs, env, perturbations=cell.perturbations)
+                            batches = iter_evaluate(
+                                policy, make, episodes, seed, deterministic, spec.eval.max_batch
+                            )
+                            _write_cell(spec, cells_dir, agent, cell, batches)
+                    except MemoryError as error:
+                        failed[cell.cell_id] = memory_reason(error)
+                        continue
+                    done.append(cell.cell_id)
     return done, failed
 
 
@@ -199,6 +217,7 @@ def _write_cell(
         ("train_seed", cell.seed),
         ("kind", cell.kind),
         ("condition", cell.condition),
+        ("condition_id", cell.condition_id),
         ("factor", cell.factor),
         ("level", cell.level),
         ("factor_2", cell.factor_2),
@@ -207,7 +226,7 @@ def _write_cell(
 
     def tables() -> Iterator[pd.DataFrame]:
         for rows in batches:
-            rows = rows.copy()
+            rows = judge_success(spec.env_of(agent), rows)  # the env's own success, or NA
             for position, (column, value) in enumerate(columns):
                 rows.insert(position, column, value)
             yield store.typed(rows, EPISODE_COLUMNS)

@@ -150,6 +150,10 @@ class WorstCasePlan:
             float(point[1]) if len(labels) > 1 else math.nan,
             self.perturbations(point),
             kind=WORST_CASE,
+            factors=tuple(
+                (entry.perturbation, entry.factor, float(value))
+                for entry, value in zip(self.spec.space, point, strict=True)
+            ),
         )
 
 

@@ -17,6 +17,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
 from robustlab import streams
+from robustlab.wrappers import fused
 from robustlab.wrappers.config import PerturbationConfig, PerturbationError, parse_config
 from robustlab.wrappers.info import info_rows, merge_info, split_same_step
 from robustlab.wrappers.kernel import Kernel, StepBatch
@@ -252,6 +253,9 @@ class PerturbationVectorWrapper(VectorWrapper, gym.utils.RecordConstructorArgs):
         self._ended_here = np.zeros(n, dtype=bool)
         self._last_obs: np.ndarray | None = None
         """The observations last returned: a masked reset keeps them outside the mask."""
+        self._fused: fused.FusedStack | bool | None = None
+        """This wrapper and those below in one compiled call (:mod:`robustlab.wrappers.fused`),
+        False where they cannot fuse; None until the first step."""
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -283,6 +287,11 @@ class PerturbationVectorWrapper(VectorWrapper, gym.utils.RecordConstructorArgs):
         :meth:`_step_same`)."""
         if self.identity:
             return self.env.step(actions)
+        if fused.is_fused():
+            if self._fused is None:
+                self._fused = fused.plan(self) or False
+            if self._fused:
+                return self._fused.step(actions)
         actions = check_actions(actions, self.env.single_action_space, self.num_envs)
         if self._same_step:
             return self._step_same(actions)

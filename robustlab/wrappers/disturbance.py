@@ -1,8 +1,18 @@
 """Disturbances: external impulses on the cart, in newtons, at random or at fixed times.
 
-A push goes through the env's ``external_force`` input (N, added by the physics to the
-actuator's force, not clipped by its saturation), set just before the step and put back after
-it, so it composes with any wrapper that transforms actions and with drifting ``force_max``.
+A push goes through the env's external force input, set just before the step and put back
+after it, so it composes with any wrapper that transforms actions and with drifting
+``force_max``. That input is added by the physics to the actuator's force and never clipped by
+its saturation:
+
+- robustlab's cart-poles: their ``external_force`` (N);
+- MuJoCo envs with a cart, a slide joint that an actuator drives (``InvertedPendulum-v5``,
+  ``InvertedDoublePendulum-v5``): ``data.qfrc_applied`` on that joint's dof, a force along the
+  rail in N, integrated by MuJoCo with every other force (RK4 included).
+
+Envs without such an input are refused with the reason. ``Pendulum-v1`` is one: its only input
+is the agent's torque, clipped to ±2 N·m inside its step, so a torque "push" there would be an
+actuator perturbation (``action_noise``), not an external disturbance.
 """
 
 from __future__ import annotations
@@ -16,6 +26,84 @@ from pydantic import Field, field_validator
 from robustlab import streams
 from robustlab.wrappers.config import PerturbationConfig, PerturbationError, scalar_or_list
 from robustlab.wrappers.kernel import BoolArray, EnvView, Kernel, StepBatch
+
+
+class _MujocoCartView(EnvView):
+    """The cart of N MuJoCo envs (a single env, or the copies in a ``SyncVectorEnv``) as an
+    external force input: ``qfrc_applied`` of the slide joint an actuator drives, N. Everything
+    else is the view it wraps; its only parameter is ``time_step`` (the env's ``dt``, s)."""
+
+    def __init__(self, view: EnvView, envs: list[Any], dofs: list[int]):
+        super().__init__(view.env)
+        self.base, self.envs, self.dofs = view, envs, dofs
+        self.num_envs = view.num_envs
+        self.observation_space, self.action_space = view.observation_space, view.action_space
+
+    @classmethod
+    def of(cls, view: EnvView) -> EnvView:
+        """``view`` itself, or the cart view of its MuJoCo envs; raises
+        :class:`PerturbationError` with the reason where the env has no force input."""
+        if view.has_params or hasattr(view.unwrapped, "external_force"):
+            return view  # robustlab's cart-poles
+        base = view.unwrapped
+        singles = [e.unwrapped for e in getattr(base, "envs", [base])]
+        from gymnasium.envs.classic_control.pendulum import PendulumEnv
+
+        if isinstance(singles[0], PendulumEnv):
+            raise PerturbationError(
+                "push: Pendulum-v1 has no external force input: its only input is the agent's "
+                "torque, clipped to ±2 N·m inside its step, so a push there would be an "
+                "actuator perturbation (use action_noise)"
+            )
+        model = getattr(singles[0], "model", None)
+        if type(model).__name__ != "MjModel" or not all(hasattr(e, "data") for e in singles):
+            raise PerturbationError(
+                "push: needs an env with an external force input (robustlab's cart-poles, or "
+                "a MuJoCo env in this process with an actuated slide joint), got "
+                f"{type(singles[0]).__name__}"
+            )
+        dof = _actuated_slide_dof(model)
+        if dof is None:
+            raise PerturbationError(
+                f"push: {type(singles[0]).__name__} has no cart to push: none of its actuators "
+                "drives a slide joint (push acts along a rail, in N)"
+            )
+        return cls(view, singles, [dof] * len(singles))
+
+    @property
+    def has_params(self) -> bool:
+        return True
+
+    def param(self, name: str) -> np.ndarray:
+        if name != "time_step":
+            raise KeyError(name)
+        return np.array([float(e.dt) for e in self.envs], dtype=np.float64)
+
+    def state(self) -> np.ndarray | None:
+        return self.base.state()
+
+    def external_force(self) -> np.ndarray:
+        return np.array(
+            [e.data.qfrc_applied[d] for e, d in zip(self.envs, self.dofs, strict=True)],
+            dtype=np.float64,
+        )
+
+    def set_external_force(self, values: np.ndarray) -> None:
+        for e, d, v in zip(self.envs, self.dofs, values, strict=True):
+            e.data.qfrc_applied[d] = v
+
+
+def _actuated_slide_dof(model: Any) -> int | None:
+    """The dof of the first slide joint that one of the model's actuators drives, or None."""
+    import mujoco
+
+    for a in range(model.nu):
+        if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+            continue
+        joint = int(model.actuator_trnid[a, 0])
+        if int(model.jnt_type[joint]) == int(mujoco.mjtJoint.mjJNT_SLIDE):
+            return int(model.jnt_dofadr[joint])
+    return None
 
 
 class PushCartConfig(PerturbationConfig):
@@ -52,8 +140,11 @@ class PushCartKernel(Kernel[PushCartConfig]):
 
     Step ``n`` covers ``t = (n − 1)·dt … n·dt``; a push starting at ``t`` acts on that step and
     the following ``duration/dt − 1``. ``info["push"]`` holds the external force, N, and
-    ``info["force"]`` keeps meaning the actuator's force. Needs an env with an
-    ``external_force`` input (robustlab's cart-poles); it may sit anywhere in a stack.
+    ``info["force"]`` keeps meaning the actuator's force. Needs an env with an external force
+    input: robustlab's cart-poles (``external_force``), or a MuJoCo env whose actuator drives a
+    slide joint (``qfrc_applied`` on it: the push is along the rail, N; on
+    ``InvertedPendulum-v5`` a push of F N for T s changes the cart-and-pole's momentum by
+    F·T N·s). It may sit anywhere in a stack.
 
     Example:
         >>> import gymnasium as gym, numpy as np, robustlab
@@ -73,8 +164,9 @@ class PushCartKernel(Kernel[PushCartConfig]):
     needs_params = True
 
     def __init__(self, config: PushCartConfig, view: EnvView):
+        view = _MujocoCartView.of(view)
         super().__init__(config, view)
-        if not hasattr(view.unwrapped, "external_force"):
+        if not isinstance(view, _MujocoCartView) and not hasattr(view.unwrapped, "external_force"):
             raise PerturbationError(
                 f"push: needs an env with an external_force input (robustlab's cart-pole), "
                 f"got {type(view.unwrapped).__name__}"

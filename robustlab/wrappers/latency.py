@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +20,8 @@ from gymnasium.vector import VectorEnv
 from pydantic import Field, model_validator
 
 from robustlab import streams
+from robustlab.envs import compiled
+from robustlab.streams import bits32_at
 from robustlab.wrappers.config import PerturbationConfig, PerturbationError
 from robustlab.wrappers.horizon import HorizonIssue, control_step, warn_beyond_episode
 from robustlab.wrappers.kernel import (
@@ -197,6 +200,55 @@ def resolve_delays(
         raise PerturbationError(f"{name}: {error}") from None
 
 
+@compiled.compiled
+def delay_rows(
+    keys, elapsed, steps, spread, previous, delay, fixed, jittered, buffer, head, below, out
+):
+    """One step of the delay of every slot ``i``: store ``below[i]`` at row ``head`` of the
+    ``(L, N, D)`` ring ``buffer`` and read into ``out[i]`` the sample ``age`` rows back
+    (modulo ``L``); ``delay[i]`` receives the delay in force, steps (``previous``: the last
+    step's; it may be ``delay``). With jitter the age is ``steps[i]`` plus a uniform
+    ``0 … spread[i] − 1`` (32 bits of draw ``elapsed[i]`` of ``keys[i]``, scaled without a
+    division), never more than ``previous[i] + 1``: what is delivered never gets older. Without,
+    the line is read ``fixed`` back (``steps[i]`` where ``fixed < 0``) and the delay in force
+    is ``min(elapsed, steps)``: before the episode has ``steps`` samples the line still holds
+    the first. The only form of this maths: the layers run it, and so does the fused step
+    (:mod:`robustlab.wrappers.fused`)."""
+    length = buffer.shape[0]
+    dims = below.shape[1]
+    for i in range(keys.shape[0]):
+        for d in range(dims):
+            buffer[head, i, d] = below[i, d]
+        if jittered:
+            bits = bits32_at(keys[i], np.uint64(elapsed[i]), 1, 0)
+            extra = (bits * spread[i]) >> np.uint64(32)
+            age = min(steps[i] + np.int64(extra), previous[i] + 1)
+            delay[i] = age
+        else:
+            delay[i] = min(elapsed[i], steps[i])
+            age = steps[i] if fixed < 0 else fixed
+        row = head - age  # (head − age) mod length, without a division
+        if row < 0:
+            row += length
+            if row < 0:
+                row %= length
+        for d in range(dims):
+            out[i, d] = buffer[row, i, d]
+
+
+compiled.refresh_caches(globals(), streams, compiled)
+PLAIN = compiled.plain_twins(globals())
+"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
+COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
+"""The compiled functions by name."""
+
+
+def kernels() -> Any:
+    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
+    the uncompiled source."""
+    return COMPILED if compiled.is_compiled() else PLAIN
+
+
 class DelayLine:
     """N ring buffers of the last ``length`` samples, all written at one shared position.
 
@@ -207,22 +259,33 @@ class DelayLine:
         self.buffer = np.zeros((length, num_envs, width), dtype=dtype)
         self.length = length
         self.head = 0
-        self.slots = np.arange(num_envs)
 
     def fill(self, index: slice | np.ndarray, values: np.ndarray | float) -> None:
         """Make every stored sample of the slots ``index`` equal ``values`` (``(M, width)``)."""
         self.buffer[:, index] = np.asarray(values, dtype=self.buffer.dtype)
 
-    def push(self, values: np.ndarray) -> None:
-        """Store the newest ``(N, width)`` samples."""
+    def step(self, kernel: _Delay, values: np.ndarray) -> np.ndarray:
+        """Store the newest ``(N, width)`` samples and return those each slot reads now, at
+        the delay of this step (``kernel.delay`` receives it): :func:`delay_rows`."""
         self.head = (self.head + 1) % self.length
-        self.buffer[self.head] = values
-
-    def read(self, delay: int | np.ndarray) -> np.ndarray:
-        """The samples ``delay`` steps old: one int for all slots, or one per slot."""
-        if np.ndim(delay) == 0:
-            return self.buffer[(self.head - int(delay)) % self.length]
-        return self.buffer[(self.head - delay) % self.length, self.slots]
+        values = np.asarray(values, dtype=self.buffer.dtype)
+        out = np.empty_like(values)
+        compiled.call(
+            kernels().delay_rows,
+            kernel.keys,
+            kernel.elapsed,
+            kernel.delay_steps,
+            kernel.spread,
+            kernel.delay,
+            kernel.delay,
+            -1 if kernel.fixed is None else int(kernel.fixed),
+            bool(kernel.jittered),
+            self.buffer,
+            self.head,
+            values,
+            out,
+        )
+        return out
 
 
 class _Delay(Kernel[DelayConfig]):
@@ -259,17 +322,6 @@ class _Delay(Kernel[DelayConfig]):
 
     def reset(self, mask: BoolArray) -> None:
         self.delay[rows(mask)] = 0
-
-    def _next_delay(self, live: BoolArray) -> int | np.ndarray:
-        if not self.jittered:
-            # Before the episode has `steps` samples the buffer still holds the first one, so
-            # reading `steps` back gives it: the delay in force is min(steps, t).
-            self.delay = np.minimum(self.elapsed, self.delay_steps)
-            return self.delay_steps if self.fixed is None else self.fixed
-        bits = streams.uniform_bits(self.keys, self.elapsed, 1)[:, 0].astype(np.uint64)
-        target = self.delay_steps + ((bits * self.spread) >> np.uint64(32)).astype(np.int64)
-        self.delay = np.minimum(target, self.delay + 1)  # the delivered sample never gets older
-        return self.delay
 
 
 class DelayObservationKernel(_Delay):
@@ -312,8 +364,8 @@ class DelayObservationKernel(_Delay):
         batch.record(self.name, self.delay)
 
     def after_step(self, batch: StepBatch, live: BoolArray) -> None:
-        self.line.push(batch.obs)
-        batch.obs[...] = self.line.read(self._next_delay(live))
+        self.delay = self.delay.copy()  # a new array per step: infos are kept by users
+        batch.obs[...] = self.line.step(self, batch.obs)
         batch.record(self.name, self.delay)
 
 
@@ -355,8 +407,8 @@ class DelayActionKernel(_Delay):
         self.line.fill(rows(mask), 0.0)
 
     def action(self, action: np.ndarray, live: BoolArray) -> np.ndarray:
-        self.line.push(np.asarray(action).reshape(self.num_envs, -1))
-        return self.line.read(self._next_delay(live)).copy()
+        self.delay = self.delay.copy()  # a new array per step: infos are kept by users
+        return self.line.step(self, np.asarray(action).reshape(self.num_envs, -1))
 
     def after_step(self, batch: StepBatch, live: BoolArray) -> None:
         batch.record(self.name, self.delay)

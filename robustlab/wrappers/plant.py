@@ -14,6 +14,8 @@ import numpy as np
 from gymnasium.vector import VectorWrapper
 
 from robustlab import streams
+from robustlab.envs import compiled
+from robustlab.envs.external import external_params
 from robustlab.envs.params import PARAM_NAMES, CartPoleParams
 from robustlab.wrappers.config import PerturbationConfig, PerturbationError
 from robustlab.wrappers.horizon import warn_beyond_episode
@@ -42,6 +44,55 @@ INVALID_PARAMETER = "invalid_parameter"
 """``info["failure"]`` of an episode ended because a parameter left its physical range."""
 
 
+CONSTANT, STEP, RAMP, SINE = 0, 1, 2, 3
+"""Kinds of the schedules :func:`schedule_value` computes; their numbers are packed as
+``(value)``, ``(start, end, time)``, ``(start, end − start, time, duration)`` and
+``(mean, amplitude, period, phase)``."""
+
+
+@compiled.inlined
+def schedule_value(kind, fields, p, i, t):
+    """Schedule ``p``'s value at ``t`` s for slot ``i`` (``fields``: ``(P, 4, N)``, packed as
+    :data:`CONSTANT` … :data:`SINE` say). The only form of this maths: the drift layer runs it
+    (:func:`schedule_values`), and so does the fused step (:mod:`robustlab.wrappers.fused`)."""
+    if kind == CONSTANT:
+        return fields[p, 0, i]
+    if kind == STEP:
+        return fields[p, 1, i] if t >= fields[p, 2, i] - 1e-9 else fields[p, 0, i]
+    if kind == SINE:
+        phase = 2 * np.pi * t / fields[p, 2, i] + fields[p, 3, i]
+        return fields[p, 0, i] + fields[p, 1, i] * math.sin(phase)
+    x = (t - fields[p, 2, i]) / fields[p, 3, i]
+    if x < 0.0:
+        x = 0.0
+    elif x > 1.0:
+        x = 1.0
+    x = x * fields[p, 1, i]
+    return x + fields[p, 0, i]
+
+
+@compiled.compiled
+def schedule_values(kind, relative, fields, p, t, base, out):
+    """:func:`schedule_value` of every slot ``i`` at ``t[i]`` s into ``out``, times
+    ``base[i]`` where the schedule is ``relative``: the parameter's value."""
+    for i in range(out.shape[0]):
+        v = schedule_value(kind, fields, p, i, t[i])
+        out[i] = base[i] * v if relative else v
+
+
+compiled.refresh_caches(globals(), streams, compiled)
+PLAIN = compiled.plain_twins(globals())
+"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
+COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
+"""The compiled functions by name."""
+
+
+def kernels() -> Any:
+    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
+    the uncompiled source."""
+    return COMPILED if compiled.is_compiled() else PLAIN
+
+
 def _lower_bounds() -> dict[str, tuple[float, bool]]:
     """Per parameter ``(bound, strict)``, probed once from ``CartPoleParams``'s own checks."""
     bounds = {}
@@ -63,9 +114,12 @@ def _lower_bounds() -> dict[str, tuple[float, bool]]:
 LOWER_BOUNDS = _lower_bounds()
 
 
-def valid_values(name: str, values: np.ndarray) -> np.ndarray:
-    """Per slot: ``values`` is finite and inside parameter ``name``'s physical range."""
-    bound, strict = LOWER_BOUNDS[name]
+def valid_values(
+    name: str, values: np.ndarray, bounds: dict[str, tuple[float, bool]] = LOWER_BOUNDS
+) -> np.ndarray:
+    """Per slot: ``values`` is finite and inside parameter ``name``'s physical range
+    (``bounds``: the cart-pole's, or an external env's)."""
+    bound, strict = bounds[name]
     with np.errstate(invalid="ignore"):
         inside = values > bound if strict else values >= bound
     return np.isfinite(values) & inside
@@ -77,8 +131,14 @@ class _Plant(Kernel):
     needs_params = True
 
     def __init__(self, config: PerturbationConfig, view: EnvView):
+        view = _ExternalView.of(view)  # Pendulum-v1, MuJoCo: robustlab.envs.external
         super().__init__(config, view)
+        self.bounds = view.bounds if isinstance(view, _ExternalView) else LOWER_BOUNDS
         self.names = tuple(self._controlled())
+        if isinstance(view, _ExternalView):
+            problem = view.params.unknown(self.names)
+            if problem is not None:
+                raise PerturbationError(f"{self.name}: parameters: {problem}")
         self.nominal = {name: view.param(name).copy() for name in self.names}
         self.time_step = view.param("time_step").copy()
         self.invalid = np.zeros(self.num_envs, dtype=bool)
@@ -105,13 +165,46 @@ class _Plant(Kernel):
         """Write the valid values of the slots in ``mask``; return the slots with invalid ones."""
         ok = np.ones(self.num_envs, dtype=bool)
         for name, v in values.items():
-            ok &= valid_values(name, v)
+            ok &= valid_values(name, v, self.bounds)
         target = mask & ok
         if target.all():
             self.view.write_params(values, None)
         elif target.any():
             self.view.write_params(values, target)
         return mask & ~ok
+
+
+class _ExternalView(EnvView):
+    """A view whose plant parameters are an external env's (:mod:`robustlab.envs.external`),
+    read and written in that env's own storage; everything else is the view it wraps."""
+
+    def __init__(self, view: EnvView, params: Any):
+        super().__init__(view.env)
+        self.base, self.params = view, params
+        self.num_envs = view.num_envs
+        self.observation_space, self.action_space = view.observation_space, view.action_space
+        self.bounds = params.bounds
+
+    @classmethod
+    def of(cls, view: EnvView) -> EnvView:
+        """``view`` itself where it has cart-pole parameters or none robustlab can change."""
+        if view.has_params:
+            return view
+        params = external_params(view.env)
+        return view if params is None else cls(view, params)
+
+    @property
+    def has_params(self) -> bool:
+        return True
+
+    def param(self, name: str) -> np.ndarray:
+        return self.params.param(name)
+
+    def write_params(self, values: Any, mask: BoolArray | None) -> None:
+        self.params.write(values, mask)
+
+    def state(self) -> np.ndarray | None:
+        return self.base.state()
 
 
 def _unshared_parameters(configs: Sequence[Any], what: str) -> str | None:
@@ -196,13 +289,21 @@ class DriftParametersKernel(_Plant):
         for name, f in self.fields.items():
             if "end" in f:
                 f["change"] = self.per_slot([t.end - t.start for t in tables[name]])
+        self.kinds = {n: _KINDS[type(s)] for n, s in self.schedules.items() if type(s) in _KINDS}
+        """Per parameter with a closed-form schedule, its kind (:data:`CONSTANT` …)."""
+        self.packed = np.zeros((len(self.names), 4, self.num_envs))
+        """Those schedules' numbers, ``(P, 4, N)`` in the order of ``names``, as
+        :func:`schedule_value` reads them."""
+        for p, name in enumerate(self.names):
+            for j, field in enumerate(_PACKED.get(self.kinds.get(name), ())):
+                self.packed[p, j] = self.fields[name][field]
         self.base = {name: self.nominal[name].copy() for name in self.names}
         self.walks = [n for n, s in self.schedules.items() if isinstance(s, RandomWalkSchedule)]
         self.walk = {n: self.fields[n]["start"].copy() for n in self.walks}
         for name in self.walks:  # float32, as the draws: what ``std * z`` gives for a float
             self.fields[name]["std"] = self.fields[name]["std"].astype(np.float32)
         self.always_valid = all(
-            _stays_valid(name, s) for name, group in tables.items() for s in group
+            _stays_valid(name, s, self.bounds) for name, group in tables.items() for s in group
         )
         self._no_failure = np.zeros(self.num_envs, dtype=bool)
         self.set_below = _names_set_below(view.env)
@@ -222,16 +323,22 @@ class DriftParametersKernel(_Plant):
 
     def _value(self, name: str, t: np.ndarray, live: BoolArray) -> np.ndarray:
         s, f = self.schedules[name], self.fields[name]
-        if isinstance(s, ConstantSchedule):
-            v = f["value"].copy()
-        elif isinstance(s, StepSchedule):
-            v = np.where(t >= f["time"] - 1e-9, f["end"], f["start"])
-        elif isinstance(s, RampSchedule):
-            v = np.clip((t - f["time"]) / f["duration"], 0.0, 1.0)
-            v *= f["change"]
-            v += f["start"]
-        elif isinstance(s, SineSchedule):
-            v = f["mean"] + f["amplitude"] * np.sin(2 * np.pi * t / f["period"] + f["phase"])
+        if name in self.kinds:
+            v = np.empty(self.num_envs)
+            p = self.names.index(name)
+            if t.shape != v.shape:  # an external env's one control step
+                t = np.ascontiguousarray(np.broadcast_to(t, v.shape), dtype=np.float64)
+            compiled.call(
+                kernels().schedule_values,
+                self.kinds[name],
+                bool(s.relative),
+                self.packed,
+                p,
+                t,
+                self.base[name],
+                v,
+            )
+            return v
         else:
             index = self.walks.index(name)
             moving = live & (self.elapsed > 1)
@@ -266,6 +373,13 @@ class DriftParametersKernel(_Plant):
         batch.record(self.name, self.values)
 
 
+_KINDS = {ConstantSchedule: CONSTANT, StepSchedule: STEP, RampSchedule: RAMP, SineSchedule: SINE}
+_PACKED = {
+    CONSTANT: ("value",),
+    STEP: ("start", "end", "time"),
+    RAMP: ("start", "change", "time", "duration"),
+    SINE: ("mean", "amplitude", "period", "phase"),
+}
 _SCHEDULE_FIELDS = {
     ConstantSchedule: ("value",),
     StepSchedule: ("start", "end", "time"),
@@ -285,10 +399,12 @@ def _schedule_range(s: ScheduleBase) -> tuple[float, float]:
     return s.low, s.high
 
 
-def _stays_valid(name: str, s: ScheduleBase) -> bool:
+def _stays_valid(
+    name: str, s: ScheduleBase, bounds: dict[str, tuple[float, bool]] = LOWER_BOUNDS
+) -> bool:
     """The schedule cannot produce an invalid value from a valid starting one."""
     low, high = _schedule_range(s)
-    bound, strict = LOWER_BOUNDS[name]
+    bound, strict = bounds[name]
     if s.relative:  # a valid base is >= 0 (> 0 if strict); a positive factor keeps it so
         return 0.0 < low and high < 1e100
     return (low > bound if strict else low >= bound) and high < 1e100

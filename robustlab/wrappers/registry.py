@@ -3,7 +3,10 @@
 :data:`KERNELS` lists every perturbation's kernel once; :func:`register` builds its two public
 classes (``X`` and ``XVector`` for ``XKernel``) and its :class:`PerturbationEntry`.
 ``wrap(env, name, **arguments)`` picks the single-env or the batched wrapper from the env's
-type; the study runner validates study files with :func:`validate_arguments`.
+type; the study runner validates study files with :func:`validate_arguments`. Installed
+packages add perturbations through the ``robustlab.perturbations`` entry points
+(:mod:`robustlab.plugins`): a name maps to a :class:`Kernel` subclass, registered like the
+built-in ones when the name is first looked up.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from typing import Any, get_origin
 import gymnasium as gym
 from gymnasium.vector import VectorEnv
 
+from robustlab.plugins import PERTURBATION_GROUP, PluginError, PluginRegistry
 from robustlab.wrappers import actuator, disturbance, latency, plant, reward, sensor
 from robustlab.wrappers.adapter import (
     PerturbationVectorWrapper,
@@ -64,8 +68,27 @@ class PerturbationEntry:
     """The batched ``gymnasium.vector.VectorWrapper`` (public, in ``robustlab.wrappers``)."""
 
 
-PERTURBATIONS: dict[str, PerturbationEntry] = {}
-"""Every perturbation by registry name, in the order of :data:`KERNELS`."""
+def _load_plugin(name: str, obj: object) -> PerturbationEntry:
+    """Register a plug-in's kernel class under its entry point's ``name``."""
+    if not (isinstance(obj, type) and issubclass(obj, Kernel)):
+        raise PluginError(
+            f"{PERTURBATION_GROUP}: plug-in {name!r} gives {obj!r}; expected a subclass of "
+            "robustlab.wrappers.kernel.Kernel"
+        )
+    if obj.name != name:
+        raise PluginError(
+            f"{PERTURBATION_GROUP}: plug-in {name!r} gives {obj.__name__}, whose name is "
+            f"{obj.name!r}; the entry point's name and the kernel's name must agree"
+        )
+    return register(obj)
+
+
+PERTURBATIONS: PluginRegistry[PerturbationEntry] = PluginRegistry(
+    PERTURBATION_GROUP, {}, _load_plugin
+)
+"""Every perturbation by registry name, in the order of :data:`KERNELS`, then the plug-ins
+(imported when first looked up; :meth:`~robustlab.plugins.PluginRegistry.origin` names their
+package)."""
 
 WRAPPERS: dict[str, type] = {}
 """Every public wrapper class by class name (``"DelayObservation"``, ``"DelayObservationVector"``):
@@ -84,7 +107,7 @@ def register(kernel_class: type[Kernel]) -> PerturbationEntry:
     name = kernel_class.name
     if not name:
         raise ValueError(f"{kernel_class.__name__}: a kernel needs a registry name")
-    if name in PERTURBATIONS:
+    if name in PERTURBATIONS.loaded():
         raise ValueError(f"perturbation {name!r} is registered already")
     for cls in (single, vector):
         if cls.__name__ in WRAPPERS:
@@ -176,10 +199,18 @@ def apply_perturbations(
 
 
 def describe_perturbations() -> list[dict[str, Any]]:
-    """Every perturbation with its family, summary, public wrapper class and arguments (type,
-    default, doc)."""
+    """Every perturbation with its family, summary, public wrapper class, arguments (type,
+    default, doc) and ``package``: the plug-in's package, None for robustlab's own."""
     out = []
-    for entry in PERTURBATIONS.values():
+    for name in PERTURBATIONS:
+        origin = PERTURBATIONS.origin(name)
+        try:
+            entry = PERTURBATIONS[name]
+        except PluginError as error:  # one broken package does not hide the others
+            failed = {"family": "plug-in", "summary": f"(failed to load: {error})"}
+            out.append({"name": name, **failed, "wrapper": "", "arguments": []})
+            out[-1]["package"] = None if origin is None else origin.describe()
+            continue
         arguments = []
         for field_name, field in entry.config.model_fields.items():
             annotation = field.annotation
@@ -205,6 +236,7 @@ def describe_perturbations() -> list[dict[str, Any]]:
                 "summary": entry.summary,
                 "wrapper": entry.wrapper.__name__,
                 "arguments": arguments,
+                "package": None if origin is None else origin.describe(),
             }
         )
     return out

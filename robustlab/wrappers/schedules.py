@@ -9,13 +9,16 @@ from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from robustlab.envs.external import could_be_parameter
 from robustlab.envs.params import PARAM_NAMES
 from robustlab.wrappers.config import UNION_TAGS, PerturbationConfig
 from robustlab.wrappers.horizon import HorizonIssue
 
 
 def _check_names(parameters: dict, what: str) -> dict:
-    unknown = sorted(set(parameters) - set(PARAM_NAMES))
+    # Names of other envs' plants (Pendulum-v1's g, MuJoCo's <body>_mass) are checked by the
+    # env they are applied to (robustlab.envs.external).
+    unknown = sorted(n for n in set(parameters) - set(PARAM_NAMES) if not could_be_parameter(n))
     if unknown:
         raise ValueError(
             f"unknown cart-pole parameter(s) {unknown} in {what}; known: {', '.join(PARAM_NAMES)}"

@@ -7,13 +7,15 @@ on any 1-D Box observation, in the observation's own units (m, m/s, rad, rad/s o
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from gymnasium import spaces
 from pydantic import Field, field_validator
 
 from robustlab import streams
+from robustlab.envs import compiled
+from robustlab.streams import NORMAL_TABLE, draw_word, normal_of
 from robustlab.wrappers.config import PerturbationConfig, scalar_or_list
 from robustlab.wrappers.horizon import HorizonIssue, warn_beyond_episode
 from robustlab.wrappers.kernel import (
@@ -78,6 +80,51 @@ def _widen(space: spaces.Space, dims: np.ndarray) -> spaces.Space:
     return spaces.Box(low, high, dtype=space.dtype)
 
 
+@compiled.compiled
+def add_noise(keys, elapsed, index, active, std, below, noise, out, table):
+    """The Gaussian noise stage of the slots ``index`` (int64): for slot ``i``, draw
+    ``elapsed[i]`` of its key ``keys[i]`` gives one standard normal per dimension of
+    ``active`` (the ``k``-th to ``active[k]``), times ``std[i, k]``; ``noise[i]`` receives
+    the noise (0 elsewhere) and ``out[i]`` is ``below[i] + noise[i]`` (``out`` may be
+    ``below``). The only form of this maths: the layer runs it, and so does the fused step
+    (:mod:`robustlab.wrappers.fused`), one pass over the batch each."""
+    n_active = active.shape[0]
+    dims = below.shape[1]
+    n_words = np.uint64((n_active + 3) // 4)
+    if n_active == 4 and dims == 4:  # every dimension, one word: a loop LLVM unrolls
+        for i in index:
+            w = draw_word(keys[i], np.uint64(elapsed[i]), n_words, 0)
+            for q in range(4):
+                z = normal_of(w, q, table) * std[i, q]
+                noise[i, q] = z
+                out[i, q] = below[i, q] + z
+        return
+    for i in index:
+        key, draw = keys[i], np.uint64(elapsed[i])
+        for d in range(dims):
+            noise[i, d] = 0
+        for j in range((n_active + 3) // 4):
+            w = draw_word(key, draw, n_words, j)
+            for q in range(min(4, n_active - 4 * j)):
+                k = 4 * j + q
+                noise[i, active[k]] = normal_of(w, q, table) * std[i, k]
+        for d in range(dims):
+            out[i, d] = below[i, d] + noise[i, d]
+
+
+compiled.refresh_caches(globals(), streams, compiled)
+PLAIN = compiled.plain_twins(globals())
+"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
+COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
+"""The compiled functions by name."""
+
+
+def kernels() -> Any:
+    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
+    the uncompiled source."""
+    return COMPILED if compiled.is_compiled() else PLAIN
+
+
 class GaussianObservationNoiseConfig(PerturbationConfig):
     """Arguments of ``sensor_noise``."""
 
@@ -128,33 +175,35 @@ class GaussianObservationNoiseKernel(Kernel[GaussianObservationNoiseConfig]):
         space = view.observation_space
         stds = [per_dimension(self.name, "std", c.std, space.shape[0]) for c in self.configs]
         self.active = _drawn_dims(self, "std", [s > 0 for s in stds], 4)
-        self.all_active = len(self.active) == space.shape[0]
         self.std = self.per_slot([s[self.active] for s in stds], space.dtype)
         """``(N, active)`` standard deviations."""
         self.noise = np.zeros((self.num_envs, space.shape[0]), dtype=space.dtype)
+        self.slots = np.arange(self.num_envs)
 
     def observation_space(self, space: spaces.Space) -> spaces.Space:
         return _widen(space, self.active)
 
-    def _noise(self, index: slice | np.ndarray, dims: int) -> np.ndarray:
-        z = streams.normal(self.keys[index], self.elapsed[index], len(self.active))
-        z *= self.std[index]
-        if self.all_active:
-            return z
-        full = np.zeros((len(z), dims), dtype=z.dtype)
-        full[:, self.active] = z
-        return full
+    def _add_noise(self, obs: np.ndarray, index: np.ndarray) -> None:
+        compiled.call(
+            kernels().add_noise,
+            self.keys,
+            self.elapsed,
+            index,
+            self.active,
+            self.std,
+            obs,
+            self.noise,
+            obs,
+            NORMAL_TABLE,
+        )
 
     def reset_observation(self, batch: StepBatch, mask: BoolArray) -> None:
-        index = rows(mask)
-        noise = self._noise(index, batch.obs.shape[1])
-        batch.obs[index] += noise
-        self.noise[index] = noise
+        self._add_noise(batch.obs, np.flatnonzero(mask))
         batch.record(self.name, self.noise)
 
     def after_step(self, batch: StepBatch, live: BoolArray) -> None:
-        self.noise = self._noise(slice(None), batch.obs.shape[1])
-        batch.obs += self.noise
+        self.noise = np.empty_like(self.noise)  # a new array per step: infos are kept by users
+        self._add_noise(batch.obs, self.slots)
         batch.record(self.name, self.noise)
 
 

@@ -81,7 +81,8 @@ def test_loading_the_shipped_studies_imports_neither_torch_nor_sb3():
         "    robustlab.load_study(path)\n"
         "from robustlab.agents import ALGORITHMS\n"
         "for entry in ALGORITHMS.values():\n"
-        "    entry.make_config({})"
+        "    if not entry.external:  # their tables name a file\n"
+        "        entry.make_config({})"
     )
     assert _heavy_modules_after(code) == []
 

@@ -27,12 +27,14 @@ from robustlab.agents.registry import (
     replay_buffer_bytes,
     union_tags,
 )
-from robustlab.config import ConfigError, Problem, StrictConfig
+from robustlab.config import ConfigError, Problem, StrictConfig, known_keys
 from robustlab.envs import CartPoleParams
 
 
 def test_every_algorithm_is_registered():
-    assert set(ALGORITHMS) == {"reinforce", "ppo", "sac", "lqr", "lqg"}
+    assert set(ALGORITHMS) == {
+        "reinforce", "ppo", "sac", "lqr", "lqg", "mujoco_lqr", "sb3", "policy"
+    }  # fmt: skip
     assert ALGORITHMS["reinforce"].train_many_path.endswith(":train_reinforce")
 
 
@@ -47,22 +49,29 @@ def test_each_algorithm_states_its_facts():
         "sac": (False, False, False, "timesteps", 0),
         "lqr": (True, True, False, None, 4),
         "lqg": (True, True, False, None, 3),
+        "mujoco_lqr": (True, True, False, None, 4),
+        "sb3": (False, True, False, None, 5),  # loaded, not trained: one design
+        "policy": (False, True, False, None, 5),
     }
-    # the costliest first: SAC, PPO, REINFORCE, LQG, LQR
+    # the costliest first: SAC, PPO, REINFORCE, LQG, LQR, then what is only loaded
     assert sorted(ALGORITHMS, key=lambda n: ALGORITHMS[n].cost_rank) == [
         "sac",
         "ppo",
         "reinforce",
         "lqg",
         "lqr",
+        "mujoco_lqr",
+        "sb3",
+        "policy",
     ]
+    assert [n for n, a in ALGORITHMS.items() if a.external] == ["sb3", "policy"]
 
 
 def test_each_algorithm_states_its_measured_cost():
     measured = {
         name: (
             a.train_rate and a.train_rate.env_steps_per_s,
-            a.eval_rate.env_steps_per_s,
+            a.eval_rate and a.eval_rate.env_steps_per_s,
             a.slot_bytes,
             a.training_bytes_path is not None,
         )
@@ -74,12 +83,15 @@ def test_each_algorithm_states_its_measured_cost():
         "sac": (27, 8_600, 4096, True),
         "lqr": (None, 1_013_074, 1024, False),
         "lqg": (None, 314_000, 2048, False),
+        "mujoco_lqr": (None, None, None, False),  # not measured
+        "sb3": (None, None, None, False),  # not measured: its class and network are the user's
+        "policy": (None, None, None, False),
     }
     for a in ALGORITHMS.values():
         rates = [r for r in (a.train_rate, a.eval_rate) if r is not None]
         assert all("README" in r.source or "rate ×" in r.source for r in rates), a.name
         # what trains on env steps has a training rate; a design from the model has none
-        assert (a.train_rate is None) == a.classical, a.name
+        assert (a.train_rate is None) == (a.classical or a.external), a.name
 
 
 def test_training_memory_is_the_replay_buffer_where_there_is_one():
@@ -144,8 +156,8 @@ def test_load_policy_errors_name_the_folder(tmp_path):
     write_policy_file(tmp_path, "dqn")
     with pytest.raises(
         ValueError,
-        match=rf"^{tmp_path}/policy.json: unknown algo 'dqn'; known: lqg, lqr, ppo, reinforce, "
-        r"sac$",
+        match=rf"^{tmp_path}/policy.json: unknown algo 'dqn'; known: lqg, lqr, mujoco_lqr, "
+        r"policy, ppo, reinforce, sac, sb3$",
     ):
         load_policy(tmp_path)
     for text, algo in (("[1]", "None"), ('{"algo": ["lqr"]}', r"\['lqr'\]")):
@@ -171,7 +183,8 @@ def test_load_policy_dispatches_through_the_entrys_loader_path(tmp_path, monkeyp
     # an entry without a loader cannot be read, and is not listed as readable
     monkeypatch.setitem(ALGORITHMS, "toy", Algorithm("toy", "m:C", "m:train"))
     with pytest.raises(
-        ValueError, match=r"unknown algo 'toy'; known: lqg, lqr, ppo, reinforce, sac$"
+        ValueError,
+        match=r"unknown algo 'toy'; known: lqg, lqr, mujoco_lqr, policy, ppo, reinforce, sac, sb3$",
     ):
         load_policy(tmp_path)
 
@@ -181,13 +194,14 @@ def test_configs_are_frozen_documented_and_strict(name):
     cls = ALGORITHMS[name].config_class
     for field_name, field in cls.model_fields.items():
         assert field.description, f"{cls.__name__}.{field_name} has no docstring"
-    config = ALGORITHMS[name].make_config({})
+    minimal = {"sb3": {"path": "m.zip", "class": "PPO"}, "policy": {"entry": "m:make"}}
+    config = ALGORITHMS[name].make_config(minimal.get(name, {}))
     with pytest.raises(ValidationError):
         setattr(config, next(iter(cls.model_fields)), None)
     assert issubclass(cls, StrictConfig)
-    known = ", ".join(cls.model_fields)
+    known = ", ".join(known_keys(cls))
     with pytest.raises(ConfigError) as err:
-        ALGORITHMS[name].make_config({"bogus": 1, "timesteps_": 2})
+        ALGORITHMS[name].make_config({**minimal.get(name, {}), "bogus": 1, "timesteps_": 2})
     # A close match is suggested (a config with a ``timesteps`` field gets one).
     close = "did you mean 'timesteps' for 'timesteps_'? " if "timesteps" in cls.model_fields else ""
     assert str(err.value) == f"unknown keys 'bogus', 'timesteps_'; {close}known: {known}"

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from robustlab.results import CURVE_COLUMNS, EPISODE_COLUMNS, NOMINAL
+from robustlab.results import CURVE_COLUMNS, EPISODE_COLUMNS, NOMINAL, with_episode_defaults
 
 AGENTS = [
     # name, algo, nominal hazard per step, sensitivity to severity, reference
@@ -63,7 +63,8 @@ def _episodes(study, seeds, n_episodes, sweeps, rng: np.random.Generator):
                 success = length >= 500
                 cell = {
                     "study": study, "agent": name, "algorithm": algo, "train_seed": seed,
-                    "kind": "sweep", "condition": cond, "factor": fac, "level": lv,
+                    "kind": "sweep", "condition": cond, "condition_id": f"{cond}__{lv}_{lv2}",
+                    "factor": fac, "level": lv,
                     "factor_2": fac2,
                     "level_2": lv2, "episode": np.arange(n_episodes), "return": length * 1.0,
                     "length": length, "success": success,
@@ -74,7 +75,7 @@ def _episodes(study, seeds, n_episodes, sweeps, rng: np.random.Generator):
                 for m, scale in scales.items():
                     cell[m] = scale * (1 + sev) * rng.lognormal(0, 0.2, n_episodes)
                 chunks.append(pd.DataFrame(cell))
-    frame = pd.concat(chunks, ignore_index=True)[list(EPISODE_COLUMNS)]
+    frame = with_episode_defaults(pd.concat(chunks, ignore_index=True))[list(EPISODE_COLUMNS)]
     return frame.astype(EPISODE_COLUMNS)
 
 

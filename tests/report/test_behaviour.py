@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from robustlab.report import behaviour, build_report, tables
-from robustlab.results import EPISODE_COLUMNS, NOMINAL
+from robustlab.results import EPISODE_COLUMNS, NOMINAL, with_episode_defaults
 
 HYPER = {"timesteps": 1000}
 SHAPING_AGENTS = [
@@ -42,7 +42,8 @@ def _shaping_episodes(seeds: int, episodes: int, rms_x=RMS_X, nan_metrics: bool 
                 fail = name == "ppo-angle" and e % 4 == 0
                 rows.append(
                     {"study": "shaping", "agent": name, "algorithm": algo, "train_seed": seed,
-                     "kind": "sweep", "condition": NOMINAL, "factor": "", "level": np.nan,
+                     "kind": "sweep", "condition": NOMINAL, "condition_id": NOMINAL,
+                     "factor": "", "level": np.nan,
                      "factor_2": "", "level_2": np.nan, "episode": e,
                      "return": 200.0 if fail else 500.0, "length": 200 if fail else 500,
                      "success": not fail, "failure": "position" if fail else "",
@@ -52,7 +53,7 @@ def _shaping_episodes(seeds: int, episodes: int, rms_x=RMS_X, nan_metrics: bool 
                      "rms_theta_dot": np.nan if nan_metrics else 0.1,
                      "effort": np.nan if nan_metrics else 2.0}
                 )  # fmt: skip
-    return pd.DataFrame(rows)[list(EPISODE_COLUMNS)].astype(EPISODE_COLUMNS)
+    return with_episode_defaults(pd.DataFrame(rows))[list(EPISODE_COLUMNS)].astype(EPISODE_COLUMNS)
 
 
 def _write_run(root: Path, episodes: pd.DataFrame, agents: list[dict]) -> Path:

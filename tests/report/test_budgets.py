@@ -117,3 +117,35 @@ def test_budgets_in_the_report(report_dir):
     assert "Training budget and environment steps used" in text
     assert "figures/learning_all.png" in text
     assert "≥" not in text.split("## Learning curves")[-1].split("## ")[0]
+
+
+def test_an_external_policy_has_no_budget_and_no_tuning_here():
+    agent = [{"name": "mine", "algo": "sb3", "settings": {"path": "/x/m.zip", "class": "PPO"}}]
+    row = budgets.budget_table(pd.DataFrame(columns=list(CURVE_COLUMNS)), agent).iloc[0]
+    assert row["budget"] == "trained elsewhere: its environment steps are not known here"
+    assert pd.isna(row["budget_steps"])
+    assert row["changed_settings"] == ""  # path and class say where it comes from, not tuning
+
+
+def test_competence_counts_the_steps_training_recorded_not_the_last_finished_episode(tmp_path):
+    import json
+
+    from robustlab.report.load import read_trained_steps
+
+    seed_dir = tmp_path / "models" / "ppo" / "seed_0"
+    seed_dir.mkdir(parents=True)
+    (seed_dir / "policy.json").write_text(json.dumps({"training": {"train_steps": 10240}}))
+    models = {"ppo": {"0": "models/ppo/seed_0"}, "lqr": {"0": "models/lqr/seed_0"}}
+    trained = read_trained_steps(tmp_path, models)
+    assert trained == {("ppo", 0): 10240}  # LQR records nothing and has no folder here
+    from robustlab.study.competence import competence_table
+
+    episodes = pd.DataFrame(
+        {"agent": "ppo", "algorithm": "ppo", "train_seed": 0, "condition": "nominal",
+         "kind": "sweep", "success": [True] * 10, "return": 500.0}
+    )  # fmt: skip
+    curve = _curve("ppo", "ppo", 1, 987)  # its last finished episode ends at 9870 steps
+    gate = {"metric": "success", "threshold": 0.9}
+    assert competence_table(episodes, gate, curves=curve)["train_steps"].iloc[0] == 9870
+    table = competence_table(episodes, gate, curves=curve, trained_steps=trained)
+    assert table["train_steps"].iloc[0] == 10240

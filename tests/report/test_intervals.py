@@ -368,3 +368,10 @@ def test_holm_table_is_tidy_and_says_it_is_corrected():
 
 def test_docstring_examples_hold():
     assert doctest.testmod(iv, optionflags=doctest.ELLIPSIS).failed == 0
+
+
+def test_a_label_never_prints_a_different_seed_as_the_tied_value():
+    text = iv._label_text(iv.LABEL_MIXTURE, np.array([1.0] * 9 + [0.9996]), iv.fmt_percent, 5)
+    assert text == "9 of 10 seeds at 100%, the other one at 99.96%: the seed range [99.96%, 100%]"
+    text = iv._label_text(iv.LABEL_MIXTURE, np.array([500.0] * 6 + [499.99, 300]), iv.fmt_value, 5)
+    assert text == "6 of 8 seeds at 500, the other 2 in [300, 499.99]: the seed range [300, 500]"

@@ -18,7 +18,7 @@ import pytest
 
 from robustlab.report import build_report, competence, tables
 from robustlab.report.load import read_run
-from robustlab.results import EPISODE_COLUMNS, NOMINAL
+from robustlab.results import EPISODE_COLUMNS, NOMINAL, with_episode_defaults
 
 N_EPISODES = 10
 DELAYS = [0, 1, 2, 4, 8]
@@ -40,7 +40,8 @@ def _cell(agent, algo, seed, condition, factor, level, rate, offset):
     return pd.DataFrame(
         {
             "study": "review", "agent": agent, "algorithm": algo, "train_seed": seed,
-            "kind": "sweep", "condition": condition, "factor": factor, "level": level,
+            "kind": "sweep", "condition": condition, "condition_id": f"{condition}__{level}",
+            "factor": factor, "level": level,
             "factor_2": "", "level_2": np.nan, "episode": np.arange(N_EPISODES),
             "return": returns, "length": returns.astype(int), "success": wins,
             "failure": np.where(wins, "", "angle"), "rms_x": 0.1, "rms_x_dot": 0.1,
@@ -68,7 +69,7 @@ def write_review_run(root: Path, gate: dict | None = None) -> Path:
                 chunks.append(
                     _cell(agent, algo, seed, "combined", "profile", float(level), rate, offset)
                 )
-    episodes = pd.concat(chunks, ignore_index=True)[list(EPISODE_COLUMNS)]
+    episodes = with_episode_defaults(pd.concat(chunks, ignore_index=True))[list(EPISODE_COLUMNS)]
     episodes.astype(EPISODE_COLUMNS).to_parquet(run / "episodes.parquet")
     spec = {
         "name": "review",
@@ -282,7 +283,7 @@ def test_review_5_searches_join_the_breaking_points_table(tmp_path):
     ]  # fmt: skip
     common = {
         "study": "review", "search": "delay_limit", "perturbation": "obs_delay",
-        "factor": "steps", "side": "high", "nominal": 0.0, "holds_again": np.nan,
+        "factor": "steps", "fixed": "{}", "side": "high", "nominal": 0.0, "holds_again": np.nan,
         "integer": True, "metric": "success", "threshold": 0.5, "resolution": 1.0, "rounds": 4,
         "probes": "[]",
     }  # fmt: skip

@@ -9,7 +9,7 @@ from scipy import stats as sps
 
 from robustlab.report import tables
 from robustlab.report.load import read_run
-from robustlab.results import EPISODE_COLUMNS, NOMINAL
+from robustlab.results import EPISODE_COLUMNS, NOMINAL, with_episode_defaults
 
 
 def tiny_episodes(returns: np.ndarray, agent: str = "a", condition: str = NOMINAL, level=np.nan):
@@ -19,7 +19,7 @@ def tiny_episodes(returns: np.ndarray, agent: str = "a", condition: str = NOMINA
     frame = pd.DataFrame(
         {
             "study": "t", "agent": agent, "algorithm": "ppo", "train_seed": seeds.ravel(),
-            "kind": "sweep", "condition": condition,
+            "kind": "sweep", "condition": condition, "condition_id": f"{condition}__{level}",
             "factor": "" if condition == NOMINAL else "std",
             "level": level, "factor_2": "", "level_2": np.nan, "episode": eps.ravel(),
             "return": returns.ravel().astype(float), "length": returns.ravel().astype(int),
@@ -28,7 +28,7 @@ def tiny_episodes(returns: np.ndarray, agent: str = "a", condition: str = NOMINA
             "rms_x": 0.1, "rms_x_dot": 0.2, "rms_theta": 0.01, "rms_theta_dot": 0.1, "effort": 3.0,
         }
     )  # fmt: skip
-    return frame.astype(EPISODE_COLUMNS)
+    return with_episode_defaults(frame).astype(EPISODE_COLUMNS)
 
 
 @pytest.fixture(scope="module")

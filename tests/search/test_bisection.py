@@ -398,3 +398,57 @@ def test_lqr_and_lqgs_observation_delay_limits_are_exact_and_match_the_full_grid
     assert (lqr["holds"], lqr["breaks"]) == (6, 7)
     assert lqg["breaks"] <= lqr["holds"]
     assert len(calls) <= math.ceil(math.log2(20)) and result["n_probes"].max() <= 8
+
+
+def sigmoid(centre, width=3.0):
+    """A graded success rate falling through 0.5 at ``centre`` (a success rate over many
+    episodes), the same for every key."""
+    return lambda key, level: 1.0 / (1.0 + math.exp((level - centre) / width))
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    st.integers(1, 60),
+    st.floats(-5.0, 70.0),
+    st.floats(0.5, 8.0),
+    st.integers(1, 4),
+    st.booleans(),
+)
+def test_interpolated_splits_give_the_grids_bracket(high, centre, width, k, graded):
+    metric = sigmoid(centre, width) if graded else step(-1000, int(centre))
+    result, _ = search(metric, low=0, high=high, nominal=0, points_per_round=k, split="interpolate")
+    expected = bracket_levels(grid(metric, range(0, high + 1)), nominal=0, threshold=0.5)
+    pd.testing.assert_frame_equal(result[BRACKET], expected[BRACKET])
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(0.0, 5.0), st.floats(0.1, 5.0), st.floats(1e-3, 0.5), st.floats(0.2, 3.0))
+def test_interpolated_float_splits_bracket_within_the_resolution(nominal, width, res, slope):
+    crossing = nominal + width / 2
+    metric = sigmoid(crossing, slope * width / 10)
+    result, _ = search(
+        metric, low=nominal, high=nominal + width, nominal=nominal, integer=False,
+        resolution=res, split="interpolate", points_per_round=2,
+    )  # fmt: skip
+    (row,) = result.itertuples()
+    if row.status != "bracketed":  # a slope too shallow for the range's ends to differ
+        assert row.status in ("holds_everywhere", "breaks_at_nominal")
+        return
+    assert metric(None, row.holds) >= 0.5 > metric(None, row.breaks)
+    assert 0 < row.breaks - row.holds <= res
+
+
+def test_interpolation_closes_a_graded_bracket_in_fewer_rounds():
+    metric = sigmoid(37.3, 4.0)
+    even, calls_even = search(metric, low=0, high=100, nominal=0, points_per_round=2)
+    guided, calls_guided = search(
+        metric, low=0, high=100, nominal=0, points_per_round=2, split="interpolate"
+    )
+    pd.testing.assert_frame_equal(even[BRACKET], guided[BRACKET])
+    assert (guided.holds.iloc[0], guided.breaks.iloc[0]) == (37, 38)
+    assert len(calls_guided.calls) < len(calls_even.calls)
+
+
+def test_an_unknown_split_is_one_clear_error():
+    with pytest.raises(SearchError, match="split: expected one of even, interpolate, got 'x'"):
+        search(step(0, 5), low=0, high=10, nominal=0, split="x")

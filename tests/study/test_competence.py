@@ -117,17 +117,32 @@ def test_an_env_without_a_time_limit_has_no_success():
 
     spec = _parse("")
     endless = spec.model_copy(
-        update={"env": spec.env.model_copy(update={"id": "Pendulum-v1", "max_episode_steps": None})}
+        update={"env": spec.env.model_copy(update={"max_episode_steps": None})}
     )
     import gymnasium as gym
 
-    limit = gym.spec("Pendulum-v1").max_episode_steps
+    env_id = spec.env.id  # a cart-pole: success is reaching the time limit
+    limit = gym.spec(env_id).max_episode_steps
     try:
-        gym.registry["Pendulum-v1"].max_episode_steps = None
+        gym.registry[env_id].max_episode_steps = None
         with pytest.raises(StudyError, match="has no time limit, so it defines no success"):
             _check_competence(endless, "s.toml")
     finally:
-        gym.registry["Pendulum-v1"].max_episode_steps = limit
+        gym.registry[env_id].max_episode_steps = limit
+
+
+def test_an_env_that_declares_no_success_cannot_gate_on_it():
+    from robustlab.study.spec import _check_competence
+
+    spec = _parse("")
+    pendulum = spec.model_copy(update={"env": spec.env.model_copy(update={"id": "Pendulum-v1"})})
+    with pytest.raises(StudyError) as error:
+        _check_competence(pendulum, "s.toml")
+    assert str(error.value) == (
+        "s.toml: competence.metric: 'Pendulum-v1' defines no success; declare one in the env "
+        "table (success = { return_at_least = ... } or { reached_truncation = true }), or give "
+        'metric = "return" with a threshold in return units'
+    )
 
 
 def test_the_run_warns_about_the_seeds_below_the_gate(tiny_study, tmp_path, capsys):

@@ -15,6 +15,7 @@ from robustlab.study.cost import (
     delay_line_bytes,
     estimate_cost,
 )
+from robustlab.study.spec import algorithm_config
 
 STUDY = """
 name = "priced"
@@ -50,10 +51,11 @@ def test_counts_cells_episodes_and_env_steps():
     assert (cost.models, cost.models_to_train) == (3, 3)
     assert (cost.cells, cost.cells_to_evaluate) == (12, 12)  # 3 policies × (nominal + 3 levels)
     assert cost.episodes == 12 * 40
-    assert cost.train_env_steps == 2 * 3000, "LQR is designed, PPO trains 3000 steps per seed"
+    # LQR is designed; PPO's 3000 steps train one whole rollout (8 envs × 2048 n_steps) per seed
+    assert cost.train_env_steps == 2 * 16384
     assert cost.eval_env_steps == 12 * 40 * 500, "every episode at most at its time limit"
     assert cost.search_probes == 0 and "search:" not in cost.describe()
-    ppo_train = 3000 / TRAIN_RATES["ppo"].env_steps_per_s
+    ppo_train = 16384 / TRAIN_RATES["ppo"].env_steps_per_s
     assert cost.train_s == pytest.approx(ppo_train), "two PPO seeds on two workers"
     assert set(cost.rates) == {"train ppo", "eval lqr", "eval ppo"}
 
@@ -144,3 +146,24 @@ def test_cached_models_and_finished_cells_are_left_out(tmp_path):
     after = estimate_cost(spec, tmp_path)
     assert (after.models_to_train, after.cells_to_evaluate, after.episodes) == (0, 0, 0)
     assert after.summary().startswith("done: train 0 of 1 models, evaluate 0 of 1 cells")
+
+
+def test_sb3_budgets_are_priced_as_the_steps_sb3_trains():
+    text = STUDY.format(max_batch=16384).replace(
+        "timesteps = 3000", "timesteps = 50000\nhyperparams = { n_steps = 64 }"
+    )
+    cost = estimate_cost(parse_study(tomllib.loads(text)))
+    assert cost.train_env_steps == 2 * 50176, "50000 rounded up to 8 envs × 64 n_steps rollouts"
+
+
+def test_a_rate_measured_for_an_agents_settings_prices_that_agent(monkeypatch):
+    from robustlab.agents.sb3 import config as sb3_config
+
+    spec = _spec()
+    ppo = next(a for a in spec.agents if a.algo == "ppo")
+    key = algorithm_config(ppo).rate_key()
+    monkeypatch.setattr(sb3_config, "MEASURED_TRAIN_RATES", ((key, 1000.0, "a timed run"),))
+    cost = estimate_cost(spec, workers=2)
+    assert cost.train_s == pytest.approx(16384 / 1000.0)
+    assert cost.rates["train ppo (ppo's settings)"].source == "a timed run"
+    assert "train ppo" not in cost.rates

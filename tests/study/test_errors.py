@@ -76,7 +76,8 @@ def test_seed_for_seeds_suggests_seeds():
 def test_an_unknown_key_far_from_every_known_one_gets_no_suggestion():
     message = _error(STUDY + "[eval]\nzzz = 1\n")
     assert message == (
-        "s.toml: eval: unknown key 'zzz'; known: episodes, max_batch, seed, deterministic, nominal"
+        "s.toml: eval: unknown key 'zzz'; known: episodes, max_batch, seed, deterministic, "
+        "nominal, plants"
     )
 
 

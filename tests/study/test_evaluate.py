@@ -171,3 +171,26 @@ def test_iter_evaluate_yields_batches_numbered_by_episode(lqr):
         sizes.append(len(rows))
         assert rows["episode"].is_monotonic_increasing
     assert sizes == [4, 4, 2]
+
+
+def test_plant_timing_counts_only_the_slots_that_report_while_they_run():
+    from robustlab.study.evaluate import _PlantTiming
+
+    timing = _PlantTiming(3)
+    active = np.array([True, True, False])  # slot 2 has ended: its autoreset info is ignored
+    timing.add(
+        {
+            "latency_s": np.array([0.01, 0.0, 0.5]),
+            "_latency_s": np.array([True, False, True]),
+            "missed_deadline": np.array([True, False, True]),
+            "_missed_deadline": np.array([True, False, True]),
+        },
+        active,
+    )
+    timing.add({"latency_s": np.array([0.03, 0.02, 0.0])}, np.array([True, True, True]))
+    columns = timing.columns()
+    np.testing.assert_array_equal(columns["deadline_misses"], [1, 0, 0])
+    np.testing.assert_allclose(columns["latency_mean_s"], [0.02, 0.02, 0.0])
+    np.testing.assert_allclose(columns["latency_max_s"], [0.03, 0.02, 0.0])
+    empty = _PlantTiming(2).columns()
+    assert np.isnan(empty["latency_mean_s"]).all() and (empty["deadline_misses"] == 0).all()

@@ -291,3 +291,145 @@ def test_mismatches_name_each_measure_that_differs(run_dir, tmp_path):
     assert set(COMPARED) == set(result.measures)
     changed = dataclasses.replace(result, recorded={**result.recorded, "length": 7})
     assert changed.mismatches == ["length: replayed 500, recorded 7"]
+
+
+PENDULUM_POLICY = textwrap.dedent(
+    '''
+    """A hand-written PD torque on Pendulum-v1: holds the pendulum up from a start near it."""
+
+    import numpy as np
+
+
+    def act(observations):  # (cos θ, sin θ, θ̇) -> torque, N·m
+        torque = -8.0 * observations[:, 1:2] - 1.5 * observations[:, 2:3]
+        return np.clip(torque, -2.0, 2.0).astype(np.float32)
+
+
+    def make():
+        return act
+    '''
+)
+
+PENDULUM_STUDY = textwrap.dedent(
+    """
+    name = "pendulum_replays"
+    seeds = [0]
+    env = {env}
+
+    [competence]
+    metric = "return"
+    threshold = -2000
+
+    [[agents]]
+    name = "pd"
+    algo = "policy"
+    entry = "replay_pendulum_pd:make"
+
+    [eval]
+    episodes = 4
+
+    [[sweeps]]
+    perturbation = "action_noise"
+    factor = "std"
+    levels = [0.5]
+
+    [[sweeps]]
+    perturbation = "drift"
+    factor = "parameters.m.value"
+    arguments = {{ parameters = {{ m = {{ schedule = "constant", value = 1.0 }} }} }}
+    levels = [1.5]
+    """
+)
+
+
+@pytest.mark.parametrize(
+    "env",
+    ['{ id = "Pendulum-v1", success = { return_at_least = -200 } }', '{ id = "Pendulum-v1" }'],
+    ids=["return_at_least", "no_success"],
+)
+def test_an_external_env_episode_replays_exactly_with_its_success_rule(
+    env, tmp_path, monkeypatch, capsys
+):
+    code = tmp_path / "code"
+    code.mkdir()
+    (code / "replay_pendulum_pd.py").write_text(PENDULUM_POLICY)
+    monkeypatch.syspath_prepend(str(code))
+    study = tmp_path / "pendulum.toml"
+    study.write_text(PENDULUM_STUDY.format(env=env))
+    run_dir = run_study(
+        study, runs_root=tmp_path / "runs", reports_root=None, workers=1, quiet=True
+    )
+    episodes = _episodes(run_dir)
+    judged = "return_at_least" in env
+    outcomes = set()
+    cases = [("action_noise", 0.5, e) for e in range(4)] + [("drift", 1.5, 2), ("nominal", None, 3)]
+    for condition, level, episode in cases:
+        result = replay(run_dir, "pd", condition, episode, level=level, out=tmp_path / "out")
+        rows = episodes[(episodes.condition == condition) & (episodes.episode == episode)]
+        row = rows.iloc[0]
+        assert len(rows) == 1 and result.mismatches == []
+        assert result.measures["return"] == float(row["return"])
+        assert result.measures["length"] == int(row["length"]) == 200
+        assert result.measures["failure"] == str(row["failure"])
+        if judged:
+            assert result.measures["success"] is bool(row["success"])
+        else:  # the env defines no success: missing on both sides, never True
+            assert pd.isna(row["success"]) and result.measures["success"] is None
+        outcomes.add(result.measures["failure"])
+        trace = result.trace
+        assert trace["time_s"].iloc[1] == pytest.approx(0.05), "Pendulum-v1's dt"
+        # the true state is Pendulum-v1's (θ, θ̇), and the agent saw (cos θ, sin θ, θ̇)
+        np.testing.assert_allclose(trace["obs_0"], np.cos(trace["state_0"]), atol=1e-6)
+        np.testing.assert_allclose(trace["obs_2"], trace["state_1"], atol=1e-6)
+    if judged:  # the PD holds some starts and not others: both outcomes replayed
+        assert outcomes == {"", "return_below_threshold"}
+    from robustlab.cli import main
+
+    args = ["replay", str(run_dir), "--agent", "pd", "--condition", "nominal", "--episode", "3"]
+    assert main([*args, "--out", str(tmp_path / "cli")]) == 0
+    printed = capsys.readouterr().out
+    if judged:
+        assert "steps, success" in printed or "steps, failure (return_below_threshold)" in printed
+    else:
+        assert "steps, no success defined for this env" in printed
+
+
+MUJOCO_STUDY = textwrap.dedent(
+    """
+    name = "mujoco_replays"
+    seeds = [0]
+    env = { id = "InvertedPendulum-v5", success = { reached_truncation = true } }
+
+    [[agents]]
+    name = "lqr"
+    algo = "mujoco_lqr"
+
+    [eval]
+    episodes = 3
+
+    [[sweeps]]
+    perturbation = "push"
+    factor = "force"
+    arguments = { rate = 1.0, duration = 0.08 }
+    levels = [400.0]
+    """
+)
+
+
+def test_a_pushed_mujoco_episode_replays_exactly(tmp_path):
+    pytest.importorskip("mujoco")
+    study = tmp_path / "mujoco.toml"
+    study.write_text(MUJOCO_STUDY)
+    run_dir = run_study(
+        study, runs_root=tmp_path / "runs", reports_root=None, workers=1, quiet=True
+    )
+    for episode in range(3):
+        result = replay(run_dir, "lqr", "push", episode, level=400.0, out=tmp_path / "out")
+        assert result.recorded is not None and result.mismatches == []
+        trace = result.trace
+        # pushes of 400 N along the rail, recorded per step; they topple the LQR's pole
+        assert set(trace["push"]) <= {-400.0, 0.0, 400.0} and (trace["push"] != 0).any()
+        assert result.measures["failure"] == "terminated"
+        # the true state is MuJoCo's qpos then qvel, as the agent observes it undisturbed
+        np.testing.assert_allclose(trace["obs_0"], trace["state_0"], rtol=1e-6, atol=1e-9)
+        assert trace["time_s"].iloc[1] == pytest.approx(0.04), "InvertedPendulum-v5's dt"

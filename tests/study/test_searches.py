@@ -252,3 +252,86 @@ def test_a_search_name_defaults_to_the_perturbation():
     spec = parse_study(tomllib.loads(text))
     assert [s.name for s in spec.searches] == ["obs_delay", "pole_mass"]
     assert spec.searches[0].resolution == 1.0 and spec.searches[1].resolution == 0.25
+
+
+CROSSED = STUDY.split('[[searches]]\nname = "pole_mass"')[0] + textwrap.dedent(
+    """
+    [[searches]]
+    name = "delay_by_noise"
+    space = [
+      { perturbation = "obs_delay", factor = "steps", range = [0, 20] },
+      { perturbation = "sensor_noise", factor = "std", levels = [0.0, 0.2] },
+    ]
+    threshold = 0.5
+    """
+)
+
+
+def test_a_crossed_search_brackets_each_combination_of_held_levels(tmp_path):
+    path = tmp_path / "crossed.toml"
+    path.write_text(CROSSED)
+    run_dir = run_study(path, runs_root=tmp_path / "runs", reports_root=None, workers=1, quiet=True)
+    found = _searches(run_dir)
+    crossed = found[found.search == "delay_by_noise"]
+    assert sorted(set(crossed.fixed)) == ['{"sensor_noise.std": 0.0}', '{"sensor_noise.std": 0.2}']
+    assert len(crossed) == 2 * 2  # lqr, lqg (one design each) × two held levels, one side
+    assert set(crossed.perturbation) == {"obs_delay"} and set(crossed.factor) == {"steps"}
+    # with the noise held at 0 the crossed search is the plain one: the same brackets
+    plain = found[found.search == "delay_limit"].set_index("agent")
+    quiet = crossed[crossed.fixed == '{"sensor_noise.std": 0.0}'].set_index("agent")
+    for column in ("holds", "breaks", "status"):
+        assert quiet[column].to_dict() == plain[column].to_dict(), column
+    # noise on top of the delay can only bring the break nearer, here for both designs
+    noisy = crossed[crossed.fixed == '{"sensor_noise.std": 0.2}'].set_index("agent")
+    assert (noisy["breaks"] <= quiet["breaks"]).all()
+    # every probe's two factors are in conditions.parquet, keyed by condition_id
+    episodes = pd.read_parquet(run_dir / "episodes.parquet")
+    conditions = pd.read_parquet(run_dir / "conditions.parquet")
+    probes = episodes[episodes.condition == "delay_by_noise"]
+    mine = conditions[conditions.condition_id.isin(set(probes.condition_id))]
+    assert set(mine.groupby("condition_id").size()) == {2}
+    assert set(mine.perturbation) == {"obs_delay", "sensor_noise"}
+    expected = sum(len(json.loads(p)) for p in crossed.probes)
+    assert probes.condition_id.nunique() <= expected  # nominal probes shared by lqr and lqg
+    # the report names each combination's bracket
+    from robustlab.report.builder import build_report
+
+    out = build_report(run_dir, tmp_path / "reports")
+    table = pd.read_csv(Path(out) / "tables" / "breaking_points.csv")
+    assert "delay_by_noise @ sensor_noise.std = 0.2" in set(table.search)
+
+
+CROSSED_BAD = [
+    ('  { perturbation = "sensor_noise", factor = "std", levels = [0.0, 0.2] },\n', "",
+     "searches[1].space", "expected at least two factors"),
+    ('factor = "std", levels = [0.0, 0.2]', 'factor = "std", range = [0.0, 0.2]',
+     "searches[1].space", "expected exactly one entry with a range (the searched factor), got 2"),
+    ('factor = "std", levels = [0.0, 0.2]', 'factor = "std"', "searches[1].space[1].levels",
+     "expected at least one level"),
+    ('levels = [0.0, 0.2]', 'levels = [0.0, -0.2]', "searches[1].space[1].levels[1]",
+     "expected a level >= 0, got -0.2"),
+    ('"sensor_noise", factor = "std"', '"nope", factor = "std"',
+     "searches[1].space[1].perturbation", "unknown perturbation 'nope'"),
+    ('range = [0, 20] }', 'range = [3, 20] }', "searches[1].space[0].range",
+     "expected a range that holds steps's nominal value 0"),
+    ('name = "delay_by_noise"\nspace', 'name = "delay_by_noise"\nfactor = "steps"\nspace',
+     "searches[1]", "give either space (a crossed search) or perturbation, factor and range"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("old", "new", "field", "expected"), CROSSED_BAD)
+def test_a_malformed_crossed_search_is_one_clear_error_and_leaves_no_run_folder(
+    tmp_path, capsys, old, new, field, expected
+):
+    assert CROSSED.count(old) == 1, old
+    path = tmp_path / "crossed.toml"
+    path.write_text(CROSSED.replace(old, new))
+    with pytest.raises(StudyError) as error:
+        parse_study(tomllib.loads(path.read_text()))
+    assert error.value.field == field
+    assert expected in error.value.expected, error.value.expected
+    runs = tmp_path / "runs"
+    assert main(["run", str(path), "--runs", str(runs), "--no-report", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"robustlab: error: {path}: {field}") and err.count("\n") == 1
+    assert not runs.exists()

@@ -14,8 +14,12 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_shipped_studies_validate():
+    import importlib.util
+
     paths = sorted((ROOT / "studies").glob("*.toml"))
     assert paths, "the project ships studies"
+    if importlib.util.find_spec("mujoco") is None:  # an optional extra (pip install ".[mujoco]")
+        paths = [p for p in paths if "mujoco" not in p.stem]
     for path in paths:
         spec = load_study(path)
         assert spec.name == path.stem
@@ -26,12 +30,16 @@ def test_shipped_studies_validate():
 # Issues 13/14 add [competence] (default success >= 0.9) and [[searches]] to every resolved spec:
 # the spec hashes changed then, the model keys did not.
 PINNED = {
-    "lab_reproduction": ("cf596ad5bf1010874cd7", "d59c28a8598ed663"),
-    "quickstart": ("14c6bf8eab1efe180400", "a7040fc4f2eccd24"),
-    "reward_shaping": ("d03a30c12b7a00ae6c4c", "a7040fc4f2eccd24"),
-    # issue 13: drift sweeps ramp over 2 s, then hold (spec changed; model key unchanged)
-    "robustness_sweep": ("f3f17b611d7aa6999524", "a7040fc4f2eccd24"),
-    "sim_to_real": ("d53bfaf4e9411a16c605", "a7040fc4f2eccd24"),
+    # issue 15: 10 REINFORCE and PPO seeds, 5 SAC (REINFORCE trains its seeds together, so its
+    # model keys changed)
+    "lab_reproduction": ("831b74ed674d52062a9d", "faa401adca412b52"),
+    # issue 15: tuned PPO/SAC settings, stop_at and 10 seeds (5 in the quick start); LQR's model
+    # key is unchanged
+    "quickstart": ("0b997772a22b9a9dda8e", "a7040fc4f2eccd24"),
+    "reward_shaping": ("6a64229b64d4e9da6e45", "a7040fc4f2eccd24"),
+    "robustness_sweep": ("c9a668dc5902332d3d17", "a7040fc4f2eccd24"),
+    "sim_to_real": ("e97b4bdb1dd0b9578faa", "a7040fc4f2eccd24"),
+    "limits": ("e14817d4d38cb7e76d31", "a7040fc4f2eccd24"),
 }
 
 
@@ -105,7 +113,8 @@ MALFORMED = [
     (
         "unknown algorithm",
         _replace('algo = "lqr"', 'algo = "dqn"'),
-        "agents[0].algo: unknown algorithm 'dqn'; known: lqg, lqr, ppo, reinforce, sac",
+        "agents[0].algo: unknown algorithm 'dqn'; known: lqg, lqr, mujoco_lqr, policy, ppo, "
+        "reinforce, sac, sb3",
     ),
     (
         "unknown perturbation",

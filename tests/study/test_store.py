@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from robustlab.results import CURVE_COLUMNS, EPISODE_COLUMNS
+from robustlab.results import CURVE_COLUMNS, EPISODE_COLUMNS, with_episode_defaults
 from robustlab.study import store
 from robustlab.study.errors import RunFault, fault_from_os_error
 
@@ -232,6 +232,7 @@ def _cell(agent, seed, condition, level=np.nan, level_2=np.nan, episodes=10, rng
             "train_seed": seed,
             "kind": "sweep",
             "condition": condition,
+            "condition_id": f"{condition}__{level}_{level_2}",
             "factor": "" if condition == "nominal" else "std",
             "level": level,
             "factor_2": "" if np.isnan(level_2) else "walk_std",
@@ -248,7 +249,7 @@ def _cell(agent, seed, condition, level=np.nan, level_2=np.nan, episodes=10, rng
             "effort": rng.random(episodes),
         }
     )
-    return store.typed(frame, EPISODE_COLUMNS)
+    return store.typed(with_episode_defaults(frame), EPISODE_COLUMNS)
 
 
 def _write(path, frame, row_group_rows=7) -> None:
@@ -526,3 +527,19 @@ def test_the_merge_memory_does_not_grow_with_the_number_of_cells(tmp_path):
 def test_a_million_episodes_merge_in_a_few_tens_of_megabytes(tmp_path):
     peaks = _merge_peaks(tmp_path, 10_000, store.MERGE_ROWS, 100)
     assert peaks["streamed_100"] < 64 * 2**20, peaks  # in memory: about 490 MB
+
+
+def test_column_means_skip_missing_values_and_give_nan_where_none(tmp_path):
+    path = tmp_path / "cell.parquet"
+    table = pa.table(
+        {
+            "success": pa.array([True, None, False, None], type=pa.bool_()),
+            "none": pa.array([None, None, None, None], type=pa.bool_()),
+            "return": pa.array([1.0, 2.0, 3.0, 6.0]),
+        }
+    )
+    pq.write_table(table, path, row_group_size=2)  # the means span row groups
+    success, none, mean_return = store.column_means(path, ["success", "none", "return"])
+    assert success == 0.5  # 1 of the 2 judged episodes, not 1 of 4
+    assert np.isnan(none)  # an env without success: no rate, not 0
+    assert mean_return == 3.0

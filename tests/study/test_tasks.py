@@ -143,7 +143,7 @@ def test_a_perturbation_error_of_the_grouped_build_is_not_taken_for_a_structure(
     def broken(*args, **kwargs):
         raise PerturbationError("sensor_noise: a real bug, not a structure")
 
-    monkeypatch.setattr(tasks, "evaluate_levels", broken)
+    monkeypatch.setattr(tasks, "evaluate_groups", broken)
     run, task = _eval_task(tmp_path, STUDY.format(max_batch=10_000), "sensor_noise")
     with pytest.raises(PerturbationError, match="a real bug"):
         tasks.run_eval_task(task)
@@ -157,7 +157,7 @@ def test_profiles_whose_stacks_differ_run_level_by_level_with_the_same_rows(tmp_
     def never(*args, **kwargs):
         raise AssertionError("stacks of different structure must not be grouped")
 
-    monkeypatch.setattr(tasks, "evaluate_levels", never)
+    monkeypatch.setattr(tasks, "evaluate_groups", never)
     run, task = _eval_task(tmp_path, PROFILES, "profiles")
     assert [len(c.perturbations) for c in task.cells] == [0, 4, 2]  # nominal, sensor, actuator
     assert tasks.run_eval_task(task) == [c.cell_id for c in task.cells]

@@ -242,5 +242,13 @@ def test_a_study_without_worst_cases_keeps_its_spec_hash():
     spec = parse_study(tomllib.loads(text))
     resolved = spec.resolved()
     assert resolved.pop("worst_case") == []
+    for table in resolved["sweeps"] + resolved["searches"]:  # nor crossed sweeps and searches
+        assert table.pop("space") == []
+    for table in resolved["searches"]:  # nor splits
+        assert table.pop("split") == "even"
+    if not resolved["eval"].get("plants"):  # nor [eval] plants or [identify]
+        resolved["eval"].pop("plants", None)
+    if resolved.get("identify") is None:
+        resolved.pop("identify", None)
     assert spec_hash(spec) == stable_hash(resolved, 20), "as before worst cases existed"
     assert spec_hash(parse_study(tomllib.loads(STUDY))) != spec_hash(spec)

@@ -86,8 +86,8 @@ def test_push_needs_an_external_force_input():
 
     from robustlab.wrappers import wrap
 
-    with pytest.raises(PerturbationError, match="push: needs an env whose unwrapped env"):
-        wrap(gym.make("Pendulum-v1"), "push", force=5.0, rate=1.0)
+    with pytest.raises(PerturbationError, match="push: needs an env with an external force"):
+        wrap(gym.make("Acrobot-v1"), "push", force=5.0, rate=1.0)
 
 
 def test_check_env_passes():

@@ -14,6 +14,10 @@ def test_quick_benchmark_prints_ratios(capsys):
     lines = module.main(["--quick", "--policy", "feedback"])
     printed = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert printed == lines
-    assert {line["name"] for line in lines} == {"perturbation_cost", "batched_vs_single"}
+    assert {line["name"] for line in lines} == {
+        "perturbation_cost",
+        "batched_vs_single",
+        "perturbed_vs_gymnasium_vector",
+    }
     for line in lines:
         assert line["ratio"] > 0 and set(line) >= {"name", "rates", "ratio", "goal", "met"}

@@ -82,6 +82,27 @@ def test_schedules_follow_their_formula(schedule, expected):
     np.testing.assert_allclose(masses, expected(t), rtol=1e-12)
 
 
+@pytest.mark.parametrize("path", [True, False], ids=["compiled", "uncompiled"])
+def test_the_sine_schedule_is_numpys_sine_to_the_last_bit(path):
+    # The drift's one sine is math.sin in a compiled function (the C library's); numpy's own
+    # np.sin of the same arguments gives the same bits here, over periods, phases and times of
+    # long episodes (a platform whose numpy sine differed would fail this, and fuse anyway).
+    from robustlab.envs import compiled
+    from robustlab.wrappers import plant
+
+    t = np.arange(5000) * 0.02
+    kernels = plant.COMPILED if path else plant.PLAIN
+    for period in (0.1, 0.4, 1.0, 3.7, 25.0):
+        for phase in (0.0, 0.3, -1.0, 3.14159):
+            fields = np.zeros((1, 4, len(t)))
+            fields[0] = np.array([1.0, 0.5, period, phase])[:, None]
+            out = np.empty(len(t))
+            base = np.ones(len(t))
+            compiled.call(kernels.schedule_values, plant.SINE, True, fields, 0, t, base, out)
+            expected = 1.0 + 0.5 * np.sin(2 * np.pi * t / period + phase)
+            np.testing.assert_array_equal(out, expected, err_msg=f"{period} {phase}")
+
+
 def test_random_walk_stays_within_bounds_and_moves():
     walk = {"schedule": "random_walk", "std": 0.2, "low": 0.8, "high": 1.3}
     envs = batched(drift(cart_mass=walk), 64)
@@ -249,8 +270,17 @@ def test_check_env_passes():
 
 
 def test_needs_replaceable_parameters():
+    # MountainCarContinuous's plant is not one robustlab can change (robustlab.envs.external)
     with pytest.raises(PerturbationError, match="drift: needs an env whose unwrapped env exposes"):
+        wrap(gym.make("MountainCarContinuous-v0"), "drift", parameters={"cart_mass": RAMP})
+
+
+def test_external_env_names_its_parameters():
+    with pytest.raises(PerturbationError) as error:
         wrap(gym.make("Pendulum-v1"), "drift", parameters={"cart_mass": RAMP})
+    assert str(error.value) == (
+        "drift: parameters: unknown parameter(s) ['cart_mass'] of Pendulum-v1; known: g, m, l"
+    )
 
 
 @pytest.mark.parametrize(

@@ -97,7 +97,11 @@ class ReinforceConfig(StrictConfig):
     """Weight initialisation: ``normal`` = weights N(0, 1), biases 0 (the lab's ``init_weights``);
     ``torch`` = PyTorch's ``nn.Linear`` default (Kaiming-uniform)."""
     lr: float = Field(default=5e-3, gt=0.0)
-    """Adam learning rate of the policy."""
+    """Learning rate of the policy's optimiser."""
+    optimizer: Literal["adam", "rmsprop"] = "adam"
+    """The policy's optimiser, at ``lr``: ``adam`` (the lab's template; ``torch.optim.Adam``'s
+    defaults) or ``rmsprop`` (the earliest copies of the template; ``torch.optim.RMSprop``'s
+    defaults: α = 0.99, ε = 1e-8, no momentum, not centred)."""
     gamma: float = Field(default=0.98, ge=0.0, le=1.0)
     """Discount factor γ of the returns-to-go G_t = Σ_k γ^(k−t) r_k."""
     episodes: int = Field(default=5000, ge=1)

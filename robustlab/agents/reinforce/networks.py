@@ -90,7 +90,14 @@ class StackedAdam:
     Adam is elementwise, so one instance over stacked tensors equals A separate
     ``torch.optim.Adam`` (default betas and eps) on the agents' slices; agents where ``active`` is
     False keep their parameters and moments untouched (they have finished training).
+
+    Agents where ``rmsprop`` is True take ``torch.optim.RMSprop``'s step instead (defaults:
+    ``v ← α v + (1 − α) g²``, ``p ← p − lr · g / (√v + ε)``, α = :attr:`RMSPROP_ALPHA`, ε = 1e-8,
+    no momentum, not centred), in the same stack.
     """
+
+    RMSPROP_ALPHA = 0.99
+    """``torch.optim.RMSprop``'s default smoothing constant α."""
 
     def __init__(
         self,
@@ -98,11 +105,17 @@ class StackedAdam:
         lr: torch.Tensor,
         betas: tuple[float, float] = (0.9, 0.999),
         eps: float = 1e-8,
+        rmsprop: torch.Tensor | None = None,
     ):
         self.params = list(params)
         self.lr = lr.to(torch.float64)
         self.beta1, self.beta2 = betas
         self.eps = eps
+        self.rmsprop = (
+            torch.zeros(len(lr), dtype=torch.bool) if rmsprop is None else rmsprop.to(torch.bool)
+        )
+        if self.rmsprop.shape != (len(lr),):
+            raise ValueError(f"rmsprop: expected shape ({len(lr)},), got {tuple(rmsprop.shape)}")
         self.steps = torch.zeros(len(lr), dtype=torch.float64)
         self.exp_avg = [torch.zeros_like(p) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
@@ -118,6 +131,8 @@ class StackedAdam:
         bc2_sqrt = (1 - self.beta2**steps).sqrt()
         step_size = (self.lr / bc1).to(torch.float32)
         all_active = bool(active.all())
+        any_rmsprop = bool(self.rmsprop.any())
+        rms_lr = self.lr.to(torch.float32)
         for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
             if p.grad is None:
                 continue
@@ -127,6 +142,13 @@ class StackedAdam:
             new_v = v * self.beta2 + (1 - self.beta2) * g * g
             denom = new_v.sqrt() / bc2_sqrt.to(torch.float32).view(shape) + self.eps
             new_p = p - step_size.view(shape) * (new_m / denom)
+            if any_rmsprop:  # Adam's arithmetic is untouched for the Adam agents
+                rms = self.rmsprop.view(shape)
+                rms_v = v * self.RMSPROP_ALPHA + (1 - self.RMSPROP_ALPHA) * g * g
+                rms_p = p - rms_lr.view(shape) * (g / (rms_v.sqrt() + self.eps))
+                new_m = torch.where(rms, m, new_m)
+                new_v = torch.where(rms, rms_v, new_v)
+                new_p = torch.where(rms, rms_p, new_p)
             if all_active:
                 m.copy_(new_m)
                 v.copy_(new_v)

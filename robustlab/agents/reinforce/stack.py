@@ -89,7 +89,11 @@ class AgentStack:
             self.low = torch.tensor(action_space["low"], dtype=torch.float32)
             self.high = torch.tensor(action_space["high"], dtype=torch.float32)
             params = [*params, self.log_std]
-        self.adam = StackedAdam(params, per_agent([c.lr for c in configs]))
+        self.adam = StackedAdam(
+            params,
+            per_agent([c.lr for c in configs]),
+            rmsprop=per_agent([c.optimizer == "rmsprop" for c in configs], bool),
+        )
         self.critic_adam = (
             StackedAdam(self.critic.parameters, per_agent([c.baseline.lr for c in configs]))
             if self.critic is not None

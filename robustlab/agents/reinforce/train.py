@@ -12,7 +12,8 @@ descends from Aalto's ELEC-E8125 policy-gradient exercise. Public student copies
 
 - network ``Linear(4, 64) → ReLU → Linear(64, 1)`` with weights ``N(0, 1)`` and zero biases
   (``init_weights``: ``normal_(m.weight)``, ``zeros_(m.bias)``) — ``init="normal"``;
-- ``Adam(lr=5e-3)``, ``gamma = 0.98``, one update per episode (in the earliest copies RMSprop);
+- ``Adam(lr=5e-3)``, ``gamma = 0.98``, one update per episode (in the earliest copies RMSprop:
+  ``optimizer="rmsprop"``);
 - returns-to-go ``G_t = Σ_k γ^(k−t) r_k`` per step (``discount_rewards``), baseline subtracted
   from each ``G_t`` (``discounted_rewards - b``), standardisation ``(G − mean) / std`` over the
   episode's ``G_t`` with ``torch.std`` (N − 1);

@@ -18,6 +18,7 @@ from robustlab.agents._lazy import lazy_exports
 
 _EXPORTS = {
     "ACTIVATION_NAMES": "config",
+    "MEASURED_TRAIN_RATES": "config",
     "PPO_HYPERPARAMS": "config",
     "PpoConfig": "config",
     "RESERVED": "config",

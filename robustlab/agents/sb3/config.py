@@ -78,6 +78,43 @@ SAC_TRAIN_FREQ = 1
 HYPERPARAMS: dict[str, tuple[str, ...]] = {"ppo": PPO_HYPERPARAMS, "sac": SAC_HYPERPARAMS}
 """Algorithm name -> the hyper-parameters its table may set."""
 
+MEASURED_TRAIN_RATES: tuple[tuple[dict[str, Any], float, str], ...] = (
+    (
+        {
+            "algo": "ppo",
+            "n_envs": 8,
+            "policy_kwargs": {},
+            "hyperparams": {"n_steps": 64, "batch_size": 128, "learning_rate": 0.001},
+        },
+        3_520,
+        "benchmarks/competent_seed, the sweep's PPO: 10 seeds, 163k steps in 46.4 s of process "
+        "CPU (one core, one torch thread, stop_at checks included)",
+    ),
+    (
+        {
+            "algo": "sac",
+            "n_envs": 4,
+            "policy_kwargs": {"net_arch": [64, 64]},
+            "hyperparams": {
+                "learning_rate": 0.001,
+                "buffer_size": 50000,
+                "learning_starts": 1000,
+                "batch_size": 256,
+                "train_freq": 1,
+                "gradient_steps": 2,
+            },
+        },
+        399,
+        "benchmarks/competent_seed, the sweep's SAC: 10 seeds, 514k steps in 1289 s of process "
+        "CPU (one core, one torch thread, stop_at checks included)",
+    ),
+)
+"""Training speeds measured for exact settings, ``(settings, env-steps/s of one worker,
+source)``: ``settings`` is :meth:`_Sb3Config.rate_key` (algorithm, ``n_envs``,
+``policy_kwargs``, ``hyperparams``). ``robustlab run --dry-run`` prices an agent with these
+settings at this rate instead of the algorithm's (SB3 SAC's speed varies 5× with its network
+size and updates per step); any other setting gets the algorithm's rate."""
+
 ACTIVATION_NAMES = ("elu", "leaky_relu", "relu", "tanh")
 """Names a TOML file may give ``policy_kwargs.activation_fn`` (the trainer maps them to
 ``torch.nn`` classes)."""
@@ -151,6 +188,25 @@ class _Sb3Config(StrictConfig):
         """The config as saved in ``policy.json``: JSON, without ``stop_at`` when it is unset,
         so that a model trained without it is saved as before ``stop_at`` existed."""
         return self.model_dump(mode="json", exclude=None if self.stop_at else {"stop_at"})
+
+    def rate_key(self) -> dict[str, Any]:
+        """What sets the speed of training: algorithm, ``n_envs``, ``policy_kwargs`` and
+        ``hyperparams`` (not the budget, not ``stop_at``)."""
+        return {
+            "algo": self.algo,
+            "n_envs": self.n_envs,
+            "policy_kwargs": self.policy_kwargs,
+            "hyperparams": self.hyperparams,
+        }
+
+    def measured_train_rate(self) -> tuple[float, str] | None:
+        """Env-steps per second of one worker and their source, where
+        :data:`MEASURED_TRAIN_RATES` has these very settings; else None."""
+        key = self.rate_key()
+        for settings, rate, source in MEASURED_TRAIN_RATES:
+            if settings == key:
+                return rate, source
+        return None
 
 
 class PpoConfig(_Sb3Config):

@@ -83,3 +83,19 @@ baseline = { kind = "constant", vlue = 20 }
     assert str(err.value).endswith(
         "agents[2].baseline: unknown key 'vlue'; did you mean 'value'? known: kind, value"
     ), str(err.value)
+
+
+def test_the_lab_ablation_knobs_are_settable_and_checked():
+    # The lab reproduction's open choices (issue 15): γ, σ² = 5 or σ = 5, mean or sum, optimiser.
+    config = ReinforceConfig.model_validate(
+        {"gamma": 0.99, "sigma2": 25.0, "loss_reduction": "sum", "optimizer": "rmsprop"}
+    )
+    assert (config.gamma, config.sigma2, config.loss_reduction, config.optimizer) == (
+        0.99,
+        25.0,
+        "sum",
+        "rmsprop",
+    )
+    assert ReinforceConfig().optimizer == "adam"
+    with pytest.raises(ValueError, match="optimizer"):
+        ReinforceConfig.model_validate({"optimizer": "sgd"})

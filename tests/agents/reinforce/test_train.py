@@ -25,6 +25,7 @@ MIXED = [
     ReinforceConfig(episodes=8, policy="gaussian_learned", loss_reduction="sum"),
     ReinforceConfig(episodes=8, baseline={"kind": "value"}, log_prob="clipped"),
     ReinforceConfig(episodes=5, hidden_sizes=(16, 16), init="torch", max_grad_norm=1.0),
+    ReinforceConfig(episodes=8, optimizer="rmsprop", gamma=0.99, sigma2=25.0),
 ]
 
 
@@ -62,7 +63,7 @@ def test_batch_matches_alone_within_rounding():
     # agent's own, so results differ at float32 rounding (~1e-7 per op); over 8 episodes the
     # parameters stay within 1e-5 relative and the episodes are the same. Longer training may
     # diverge chaotically once an action near a failure boundary changes an episode's length.
-    seeds = [3, 1, 4, 1, 5, 9, 2]
+    seeds = [3, 1, 4, 1, 5, 9, 2, 6]
     batch = train_reinforce(MIXED, seeds, CONT)
     for config, seed, together in zip(MIXED, seeds, batch, strict=True):
         alone = train_reinforce([config], [seed], CONT)[0]

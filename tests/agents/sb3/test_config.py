@@ -79,3 +79,36 @@ def test_trained_timesteps_is_what_sb3_trains(algo):
         config = SacConfig(timesteps=301, n_envs=4, hyperparams={"learning_starts": 400})
     result = train_sb3(config, CartPoleVectorEnv, 0)
     assert result.train_steps == config.trained_timesteps()[0] == {"ppo": 384, "sac": 304}[algo]
+
+
+def test_a_measured_rate_belongs_to_its_exact_settings(monkeypatch):
+    from robustlab.agents.sb3 import config as config_module
+
+    settings = {
+        "n_envs": 4,
+        "policy_kwargs": {"net_arch": [64, 64]},
+        "hyperparams": {"gamma": 0.98},
+    }
+    measured = SacConfig.model_validate({**settings, "timesteps": 1000})
+    monkeypatch.setattr(
+        config_module,
+        "MEASURED_TRAIN_RATES",
+        ((measured.rate_key(), 400.0, "a timed run"),),
+    )
+    # the budget and stop_at do not change the speed of a step
+    other_budget = SacConfig.model_validate(
+        {**settings, "timesteps": 50_000, "stop_at": {"success": 0.95}}
+    )
+    assert other_budget.measured_train_rate() == (400.0, "a timed run")
+    assert SacConfig.model_validate({**settings, "n_envs": 8}).measured_train_rate() is None
+    assert PpoConfig.model_validate(settings).measured_train_rate() is None, "PPO is not SAC"
+
+
+def test_every_shipped_measured_rate_is_a_valid_config_of_its_algorithm():
+    from robustlab.agents.sb3.config import MEASURED_TRAIN_RATES
+
+    classes = {"ppo": PpoConfig, "sac": SacConfig}
+    for settings, rate, source in MEASURED_TRAIN_RATES:
+        fields = {k: v for k, v in settings.items() if k != "algo"}
+        config = classes[settings["algo"]].model_validate(fields)
+        assert config.rate_key() == settings and rate > 0 and source

@@ -1,0 +1,220 @@
+"""A fusable stack stepped in one compiled call equals its layers stepped one by one: the
+observations, rewards, dones and infos, bit for bit, across autoresets, and every layer's state
+after each step (so resets and unfused steps go on from it). Stacks that cannot fuse step
+through their wrappers unchanged."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from robustlab.envs import compiled
+from robustlab.wrappers import PERTURBATIONS, apply_perturbations, fused
+from tests.conformance.cases import CASES
+from tests.wrappers.test_kernel_compiled import _assert_same
+
+N, STEPS, MAX_STEPS = 6, 40, 12
+ENV_ID = "robustlab/ContinuousCartPole-v1"
+NOISE = ("sensor_noise", {"std": [0.05, 0.0, 0.02, 0.1]})
+NOISE_ALL = ("sensor_noise", {"std": 0.05})
+DELAY = ("obs_delay", {"steps": 2})
+JITTER = ("obs_delay", {"steps": 2, "jitter": 2})
+RAMP = {"schedule": "ramp", "start": 1.0, "end": 1.5, "duration": 0.1}
+STEP_UP = {"schedule": "step", "start": 1.0, "end": 2.0, "time": 0.06}
+DRIFT = (
+    "drift",
+    {
+        "parameters": {
+            "pole_half_length": RAMP,
+            "cart_mass": STEP_UP,
+            "gravity": {"schedule": "constant", "value": 9.0, "relative": False},
+        }
+    },
+)
+SINE = {"schedule": "sine", "mean": 1.0, "amplitude": 0.4, "period": 0.1, "phase": 0.3}
+FUSABLE = {
+    "sine_drift": [("drift", {"parameters": {"pole_half_length": SINE, "cart_mass": RAMP}})],
+    "noise": [NOISE_ALL],
+    "noise_some_dims": [NOISE],
+    "delay": [DELAY],
+    "jitter": [JITTER],
+    "drift": [DRIFT],
+    "noise+delay+drift": [NOISE, DELAY, DRIFT],
+    "drift+delay+noise": [DRIFT, JITTER, NOISE_ALL],
+    "delay+noise": [DELAY, NOISE],
+}
+
+
+def _make(stack, discrete: bool = False):
+    env_id = "robustlab/CartPole-v1" if discrete else ENV_ID
+    envs = gym.make_vec(
+        env_id, num_envs=N, vectorization_mode="vector_entry_point", max_episode_steps=MAX_STEPS
+    )
+    return apply_perturbations(envs, stack)
+
+
+def _layers(env):
+    out = []
+    while hasattr(env, "kernel"):
+        out.append(env)
+        env = env.env
+    return out, env
+
+
+def _state(env) -> dict:
+    """Every piece of state a layer or the env keeps between steps."""
+    layers, base = _layers(env)
+    state = {
+        "env": (base._rows.copy(), base.episode_keys.copy(), base.elapsed_steps.copy(),
+                base._needs_reset.copy()),
+        "params": {k: v.copy() for k, v in vars(base.params).items() if isinstance(v, np.ndarray)},
+    }  # fmt: skip
+    for i, layer in enumerate(layers):
+        k = layer.kernel
+        entry = {
+            "keys": k.keys.copy(),
+            "elapsed": k.elapsed.copy(),
+            "pending": layer._pending.copy(),
+            "ended_here": layer._ended_here.copy(),
+            "last_obs": layer._last_obs.copy(),
+        }
+        for name in ("noise", "delay", "invalid"):
+            if hasattr(k, name):
+                entry[name] = np.array(getattr(k, name))
+        if hasattr(k, "line"):
+            entry["line"] = (k.line.buffer.copy(), np.array(k.line.head))
+        if hasattr(k, "values"):
+            entry["values"] = {n: np.array(v) for n, v in k.values.items()}
+            entry["base"] = {n: np.array(v) for n, v in k.base.items()}
+        state[f"layer{i}"] = entry
+    return state
+
+
+def _fused(on: bool, call):
+    before = fused.is_fused()
+    fused.use_fused(on)
+    try:
+        return call()
+    finally:
+        fused.use_fused(before)
+
+
+def _rollout_equal(stack, policy: str = "random", discrete: bool = False, seed: int = 3):
+    mine, theirs = _make(stack, discrete), _make(stack, discrete)
+    _assert_same(mine.reset(seed=seed), theirs.reset(seed=seed), "reset")
+    rng = np.random.default_rng(seed)
+    ends = 0
+    for t in range(STEPS):
+        if discrete:
+            action = rng.integers(2, size=N)
+        elif policy == "random":
+            action = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        else:
+            action = np.zeros((N, 1), np.float32)
+        a = _fused(True, lambda x=action: mine.step(x))
+        b = _fused(False, lambda x=action: theirs.step(x))
+        _assert_same(a, b, f"step {t}")
+        _assert_same(_state(mine), _state(theirs), f"state after step {t}")
+        ends += int((a[2] | a[3]).sum())
+    assert ends > 0, "the rollout should autoreset some slots"
+    return mine
+
+
+@pytest.mark.parametrize("case", list(FUSABLE))
+def test_a_fusable_stack_runs_fused(case):
+    envs = _make(FUSABLE[case])
+    envs.reset(seed=0)
+    envs.step(np.zeros((N, 1), np.float32))
+    assert isinstance(envs._fused, fused.FusedStack)
+
+
+@pytest.mark.parametrize("case", list(FUSABLE))
+@pytest.mark.parametrize("path", [True, False], ids=["compiled", "uncompiled"])
+def test_fused_equals_the_layers_one_by_one(case, path):
+    before = compiled.is_compiled()
+    compiled.use_compiled(path)
+    try:
+        _rollout_equal(FUSABLE[case])
+    finally:
+        compiled.use_compiled(before)
+
+
+def test_fused_equals_layers_on_the_discrete_cart_pole():
+    _rollout_equal([NOISE, JITTER, DRIFT], discrete=True)
+
+
+def test_a_masked_reset_after_fused_steps_equals_the_unfused_one():
+    stack = FUSABLE["noise+delay+drift"]
+    mine, theirs = _make(stack), _make(stack)
+    mine.reset(seed=1), theirs.reset(seed=1)
+    for _ in range(5):
+        a = np.full((N, 1), 0.3, np.float32)
+        _fused(True, lambda x=a: mine.step(x)), _fused(False, lambda x=a: theirs.step(x))
+    mask = {"reset_mask": np.arange(N) % 2 == 0}
+    _assert_same(mine.reset(options=mask), theirs.reset(options=mask), "masked reset")
+    for t in range(5):
+        a = np.full((N, 1), -0.2, np.float32)
+        _assert_same(
+            _fused(True, lambda x=a: mine.step(x)), _fused(False, lambda x=a: theirs.step(x)), t
+        )
+
+
+@pytest.mark.parametrize("case", sorted(set(CASES) - {"bare", "sensor_noise", "obs_delay"}))
+def test_stacks_without_a_compiled_stage_fall_back_to_their_wrappers(case):
+    stack = CASES[case] + [NOISE]  # a fusable layer on top changes nothing
+    envs = _make(stack)
+    envs.reset(seed=0)
+    envs.step(np.zeros((N, 1), np.float32))
+    assert envs._fused is False
+
+
+def test_every_registry_perturbation_is_fused_or_falls_back():
+    fusable = {"sensor_noise", "obs_delay", "drift"}
+    assert fusable <= set(PERTURBATIONS)
+    # drift fuses only with schedules that stay valid (CASES' drift ramps to an invalid length)
+    for name in PERTURBATIONS:
+        stack = CASES[name] if name in CASES else []
+        envs = _make(stack)
+        envs.reset(seed=0)
+        envs.step(np.zeros((N, 1), np.float32))
+        expected = name in fusable - {"drift"}
+        assert isinstance(getattr(envs, "_fused", False), fused.FusedStack) == expected, name
+
+
+def test_the_layers_and_the_fused_step_run_one_implementation():
+    from robustlab.wrappers import latency, plant, sensor
+
+    assert fused.add_noise is sensor.add_noise
+    assert fused.delay_rows is latency.delay_rows
+    assert fused.schedule_values is plant.schedule_values
+    # and the uncompiled fused step calls the stages' own uncompiled twins
+    plain = fused.PLAIN.after_physics.__globals__
+    assert plain["add_noise"] is sensor.PLAIN.add_noise
+    assert plain["delay_rows"] is latency.PLAIN.delay_rows
+    assert plain["schedule_values"] is plant.PLAIN.schedule_values
+
+
+def test_a_changed_dependency_empties_the_stale_disk_cache(monkeypatch):
+    # numba's cache does not see edits of the modules a compiled function calls into: a hash
+    # of their sources beside the cache decides, and a mismatch flushes the module's caches.
+    from robustlab import streams
+
+    flushed = []
+    caches = [fused.fused_step._cache, fused.after_physics._cache]
+    for cache in caches:
+        monkeypatch.setattr(cache, "flush", lambda c=cache: flushed.append(c))
+    stamp = Path(caches[0].cache_path) / "robustlab.wrappers.fused.dependencies"
+    good = stamp.read_text() if stamp.exists() else None
+    try:
+        stamp.write_text("stale")
+        compiled.refresh_caches(vars(fused), streams, compiled)
+        assert set(map(id, caches)) <= set(map(id, flushed))
+        flushed.clear()
+        compiled.refresh_caches(vars(fused), streams, compiled)  # the hash is current now
+        assert flushed == []
+    finally:
+        if good is not None:
+            stamp.write_text(good)
