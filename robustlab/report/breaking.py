@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -243,3 +244,24 @@ def median_display(medians: pd.DataFrame, labels: dict | None = None) -> pd.Data
     return pd.DataFrame(rows, columns=columns).sort_values(
         ["sweep or search", "side", "agent"], kind="stable"
     )
+
+
+def search_findings(medians: pd.DataFrame, searches: Sequence[str]) -> list[str]:
+    """One summary sentence per breaking-point search: each agent's median bracket over its
+    competent seeds (:func:`median_text`), the most robust agent first, per side of nominal."""
+    out = []
+    if medians is None or medians.empty:
+        return out
+    for name in searches:
+        mine = medians[medians["search"].astype(str) == name]
+        for side, rows in mine.groupby("side", sort=True):
+            rows = rows.assign(_key=rows["holds"].astype(float) * (1 if side == "high" else -1))
+            rows = rows.sort_values("_key", ascending=False, kind="stable")
+            parts = [f"{r['agent']} {median_text(r)}" for _, r in rows.iterrows()]
+            where = (
+                ""
+                if len(mine["side"].unique()) == 1
+                else (" above nominal" if side == "high" else " below nominal")
+            )
+            out.append(f"Search {name}{where}: " + "; ".join(parts) + ".")
+    return out

@@ -46,7 +46,7 @@ from robustlab.report.load import RunData, read_run
 from robustlab.report.render import FigureRef, Section, Table
 from robustlab.report.stats import DEFAULT_REPS
 from robustlab.report.twin import twin_section
-from robustlab.report.worst_case import worst_case_section
+from robustlab.report.worst_case import worst_case_findings, worst_case_section
 from robustlab.results import NOMINAL
 from robustlab.study.errors import StudyError, os_faults
 
@@ -557,7 +557,10 @@ def _overview_section(w: _Writer, overview: pd.DataFrame, not_competent: list[st
             + "."
         )
     if overview.empty:
-        sec.paragraphs.append("The study has no one-factor sweep with a competent agent.")
+        sec.paragraphs.append(
+            "The study has no one-factor sweep with a competent agent; its breaking points, if "
+            "it searched for them, are in 'Breaking points'."
+        )
         return sec
     sec.tables.append(
         Table(
@@ -797,7 +800,10 @@ def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
     sections += [s for s in [worst_case_section(w, run.run_dir, judged, reps, seed)] if s]
     sections.append(Section("Methods", _methods(reps, seed, gate), anchor="methods"))
     found = summary.findings(cells, overview, improvement, reproduction, run.level_labels, judged)
-    found = [*shaping_lead, *found]  # a reward-shaping study answers its question first
+    searched = [str(s.get("name")) for s in run.spec.get("searches") or []]
+    limits = breaking.search_findings(medians, searched)
+    limits += worst_case_findings(run.run_dir, judged, reps, seed)
+    found = [*shaping_lead, *found[:1], *limits, *found[1:]]  # nominal first, then the limits
     _render(out, run, found, sections)
 
 

@@ -243,3 +243,38 @@ def _fmt(value: Any) -> str:
     except (TypeError, ValueError):
         return str(value)
     return "—" if math.isnan(v) else fmt_value(v)
+
+
+def worst_case_findings(run_dir, judged: pd.DataFrame, reps: int, seed: int) -> list[str]:
+    """Per worst case and method other than random: each agent's distance to failure over its
+    competent seeds (mean with its interval, or a label), and whether the method beat random."""
+    results = read_worst_cases(run_dir)
+    if results.empty:
+        return []
+    comparison = distance_comparison(worst_case_table(results, judged), seed, reps)
+    if comparison.empty:
+        return []
+    out = []
+    for (case, method), rows in comparison.groupby(["worst_case", "method"], sort=False):
+        if method == "random":
+            continue
+        rows = rows.sort_values("mean_distance", ascending=False, kind="stable")
+        parts = []
+        for _, r in rows.iterrows():
+            beat = str(r["beats_random"]).split(" / ")[0].removeprefix("yes ")
+            if int(r["n_seeds"]) == 1:
+                broke = "broke in the box" if int(r["n_broke"]) else "held in the whole box"
+                parts.append(
+                    f"{r['agent']} {_fmt(r['mean_distance'])} (one design, {broke}; {method} "
+                    f"{'beat' if beat == '1' else 'did not beat'} random)"
+                )
+            else:
+                parts.append(
+                    f"{r['agent']} {r['interval']} (mean over seeds; {int(r['n_broke'])} of "
+                    f"{int(r['n_seeds'])} seeds broke in the box; {method} beat random on {beat})"
+                )
+        out.append(
+            f"Distance to failure in {case} ({method}; 1 is the box's edge, larger is more "
+            "robust): " + "; ".join(parts) + "."
+        )
+    return out

@@ -92,3 +92,16 @@ def test_carried_by_and_compare():
     assert compare(0.3, 0.4) == "yes" and compare(0.4, 0.4) == "tie" and compare(0.5, 0.4) == "no"
     assert compare(0.9, math.nan) == "yes", "a distance found beats none found"
     assert compare(math.nan, math.nan) == "tie"
+
+
+def test_the_summary_gives_each_agents_distance_and_whether_the_method_beat_random(
+    tmp_path, results
+):
+    from robustlab.report.worst_case import worst_case_findings
+
+    results.to_parquet(tmp_path / "worst_cases.parquet", index=False)
+    judged = pd.DataFrame({"agent": ["ppo"] * 4, "_seed": [0, 1, 2, 3], "competent": True})
+    (line,) = worst_case_findings(tmp_path, judged, reps=200, seed=0)  # random gets no line
+    assert line.startswith("Distance to failure in wc (cma; 1 is the box's edge")
+    assert "(mean over seeds; 3 of 4 seeds broke in the box; cma beat random on 4)" in line
+    assert worst_case_findings(tmp_path / "none", judged, reps=200, seed=0) == []
