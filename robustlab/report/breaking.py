@@ -38,7 +38,8 @@ def sweep_nominal(sweep: dict[str, Any], levels: list[float], categorical: bool)
     0 for noise, delay and pushes, 1.0 for relative plant factors; level 0 of a profile sweep.
 
     A sweep whose perturbation the registry does not know (an old run) falls back to 0 or 1.0
-    when that level was swept; None when no nominal level can be named (no bracket then).
+    when that level was swept; None when no nominal level can be named (no bracket then), as
+    for saturation, whose ``force_limit`` leaves the env as it is only at infinity.
     """
     if categorical:
         return 0.0
@@ -48,7 +49,9 @@ def sweep_nominal(sweep: dict[str, Any], levels: list[float], categorical: bool)
             str(sweep.get("factor", "")),
             dict(sweep.get("arguments") or {}),
         )
-    except (KeyError, StudyError, ValueError, TypeError):
+    except StudyError:  # a known perturbation with no identity level (saturation's limit)
+        return None
+    except (KeyError, ValueError, TypeError):
         for candidate in (0.0, 1.0):
             if any(math.isclose(float(v), candidate) for v in levels):
                 return candidate

@@ -142,12 +142,15 @@ def budget_table(
     curves: pd.DataFrame,
     agents: Sequence[Mapping[str, Any]],
     study_env: Mapping[str, Any] | None = None,
+    trained_steps: Mapping[tuple[str, int], int] | None = None,
 ) -> pd.DataFrame:
     """One row per declared agent: budget, step cap, steps used per seed, changed settings.
 
     ``curves``: the run's learning curves; ``agents``: the spec's agent tables; ``study_env``:
     the spec's ``env`` (an agent's own ``env`` wins) for the episode length that caps an episode
-    budget. ``steps_*``: min, median and max over seeds of :func:`steps_used` (NaN without a
+    budget. ``steps_*``: min, median and max over seeds of the steps trained, as training
+    recorded them (``trained_steps``: (agent, seed) -> steps) where it did, else
+    :func:`steps_used` (NaN without a
     curve); ``tuning``: :data:`TUNING_NOT_STATED`, or the settings changed from the defaults.
     """
     rows = []
@@ -159,6 +162,9 @@ def budget_table(
         budget, cap = budget_of(algo, settings, steps_cap)
         mine = curves[curves["agent"] == name] if not curves.empty else curves
         used = steps_used(mine)
+        recorded = {s: v for (a, s), v in (trained_steps or {}).items() if a == name}
+        if recorded:  # training's own count: exact where a rollout ends mid-episode
+            used = pd.Series(recorded, dtype=float).sort_index()
         episodes = mine.groupby("train_seed").size() if not mine.empty else pd.Series(dtype=int)
         changed = changed_settings(algo, settings)
         tuning = (

@@ -251,7 +251,7 @@ def _nominal_section(
 def _learning_section(w: _Writer, run: RunData, palette: dict) -> Section:
     """Budgets in one currency (environment steps) and the learning curves on one steps axis."""
     sec = Section("Learning curves and budgets", anchor="learning")
-    budget = budgets.budget_table(run.curves, run.agents, run.spec.get("env"))
+    budget = budgets.budget_table(run.curves, run.agents, run.spec.get("env"), run.trained_steps)
     if not budget.empty:
         sec.paragraphs += budgets.budget_lines(budget)
         sec.tables.append(

@@ -12,7 +12,13 @@ import pandas as pd
 
 from robustlab.report.breaking import bracket_text
 from robustlab.report.competence import DID_NOT_LEARN
-from robustlab.report.summary import fmt, interval, level_text, n_text, share_text
+from robustlab.report.summary import (
+    fmt,
+    interval,
+    kept_or_return_text,
+    level_text,
+    n_text,
+)
 from robustlab.results import NOMINAL
 
 NO_SUCCESS = "not defined"
@@ -141,7 +147,7 @@ def overview_display(overview: pd.DataFrame) -> pd.DataFrame:
     brackets = _has_text(overview["bracket"])
     cells = overview.assign(
         cell=[
-            f"{r['bracket']}; keeps {share_text(r)}" if has else f"keeps {share_text(r)}"
+            f"{r['bracket']}; {kept_or_return_text(r)}" if has else kept_or_return_text(r)
             for has, (_, r) in zip(brackets, overview.iterrows(), strict=True)
         ]
     )

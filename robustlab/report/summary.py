@@ -147,6 +147,22 @@ def share_text(row: pd.Series, prefix: str = "kept") -> str:
     return f"{100 * float(row[prefix]):.0f}% ({text})"
 
 
+def share_has_meaning(row: pd.Series) -> bool:
+    """Whether a share of the nominal return means "kept": only where the nominal return
+    (``return_over_levels / kept``) is positive. With costs as rewards (Pendulum-v1's returns are
+    negative) a worse return gives a larger "share", so the return itself is printed instead."""
+    kept, over = float(row["kept"]), float(row["return_over_levels"])
+    return not (np.isfinite(kept) and kept != 0 and over / kept <= 0)
+
+
+def kept_or_return_text(row: pd.Series) -> str:
+    """``"keeps 72% [66%, 78%]"``, or where a share has no meaning (:func:`share_has_meaning`)
+    the mean return over the levels with its interval."""
+    if share_has_meaning(row):
+        return f"keeps {share_text(row)}"
+    return f"mean return over the levels {row['return_over_levels_text']}"
+
+
 def degradation_findings(
     overview: pd.DataFrame, level_labels: dict[str, dict[str, str]] | None = None
 ) -> list[str]:
@@ -161,7 +177,11 @@ def degradation_findings(
         span = _sweep_span(top, labels)
         shares = rows["kept"].mul(100).round()
         head = f"Under {condition} ({span}, mean over the levels, each weighing the same)"
-        if len(rows) == 1:
+        if not all(share_has_meaning(r) for _, r in rows.iterrows()):  # negative returns
+            rows = rows.sort_values("return_over_levels", ascending=False, kind="stable")
+            parts = [f"{r['agent']} {kept_or_return_text(r)}" for _, r in rows.iterrows()]
+            out.append(f"{head}, highest first: " + "; ".join(parts) + ".")
+        elif len(rows) == 1:
             out.append(f"{head}, {top['agent']} keeps {share_text(top)} of its nominal return.")
         elif shares.nunique() == 1:
             out.append(

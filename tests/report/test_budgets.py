@@ -149,3 +149,12 @@ def test_competence_counts_the_steps_training_recorded_not_the_last_finished_epi
     assert competence_table(episodes, gate, curves=curve)["train_steps"].iloc[0] == 9870
     table = competence_table(episodes, gate, curves=curve, trained_steps=trained)
     assert table["train_steps"].iloc[0] == 10240
+
+
+def test_steps_used_are_what_training_recorded_where_it_did():
+    curves = _curve("ppo", "ppo", 2, 100)  # last finished episodes at 1000 and 2000 steps
+    table = budgets.budget_table(
+        curves, AGENTS[:1], trained_steps={("ppo", 0): 1024, ("ppo", 1): 2048}
+    )
+    row = table.iloc[0]
+    assert (row["steps_min"], row["steps_max"]) == (1024, 2048)

@@ -60,3 +60,35 @@ def test_each_search_gets_one_sentence_per_side_most_robust_first():
     (line,) = breaking.search_findings(medians, ["delay"])
     assert line.startswith("Search delay: lqr holds at 6, breaks at 7; ppo holds at 4, breaks at 5")
     assert breaking.search_findings(medians.iloc[:0], ["delay"]) == []
+
+
+def test_a_share_of_a_negative_nominal_return_is_never_printed():
+    rows = pd.DataFrame(
+        {
+            "condition": "delay", "agent": ["sac", "ppo"], "algorithm": ["sac", "ppo"],
+            "factor": "steps", "level_min": 0.0, "level_max": 4.0,
+            "kept": [2.84, 2.57], "kept_text": ["284% [216%, 353%]", "257% [215%, 298%]"],
+            "kept_kind": "interval", "return_over_levels": [-428.4, -433.3],
+            "return_over_levels_text": ["-428.4 [-536.7, -320]", "-433.3 [-507.7, -359]"],
+            "bracket": "",
+        }
+    )  # fmt: skip
+    (line,) = summary.degradation_findings(rows)
+    assert "%" not in line
+    assert line.endswith(
+        "highest first: sac mean return over the levels -428.4 [-536.7, -320]; ppo mean return "
+        "over the levels -433.3 [-507.7, -359]."
+    )
+    positive = rows.assign(return_over_levels=[400.0, 300.0])
+    assert "keeps the most of its nominal return: 284%" in summary.degradation_findings(positive)[0]
+
+
+def test_a_saturation_sweep_has_no_nominal_level_and_so_no_bracket():
+    from robustlab.report.breaking import sweep_nominal
+
+    saturation = {"perturbation": "saturation", "factor": "force_limit", "arguments": {}}
+    assert sweep_nominal(saturation, [2.0, 1.5, 1.0, 0.75], categorical=False) is None
+    delay = {"perturbation": "obs_delay", "factor": "steps", "arguments": {}}
+    assert sweep_nominal(delay, [0, 1, 2], categorical=False) == 0.0
+    unknown = {"perturbation": "gone_from_the_registry", "factor": "x", "arguments": {}}
+    assert sweep_nominal(unknown, [0.0, 0.5], categorical=False) == 0.0  # an old run's sweep
