@@ -250,7 +250,7 @@ def _distinct(fmt: Callable[[float], str], x: float, value: float) -> str:
     text = fmt(x)
     if x == value or text != fmt(value):
         return text
-    scale, unit = (100.0, "%") if fmt is fmt_percent else (1.0, "")
+    scale, unit = (100.0, "%") if text.endswith("%") else (1.0, "")  # a share, as a percent
     for digits in range(1, 7):
         text = f"{scale * x:.{digits}f}{unit}" if unit else f"{x:.{digits + 4}g}"
         if text != (f"{scale * value:.{digits}f}{unit}" if unit else f"{value:.{digits + 4}g}"):

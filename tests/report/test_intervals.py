@@ -375,3 +375,11 @@ def test_a_label_never_prints_a_different_seed_as_the_tied_value():
     assert text == "9 of 10 seeds at 100%, the other one at 99.96%: the seed range [99.96%, 100%]"
     text = iv._label_text(iv.LABEL_MIXTURE, np.array([500.0] * 6 + [499.99, 300]), iv.fmt_value, 5)
     assert text == "6 of 8 seeds at 500, the other 2 in [300, 499.99]: the seed range [300, 500]"
+
+
+def test_a_label_in_any_percent_format_stays_a_percent():
+    def percent(v):  # the report's own share formatter is not fmt_percent itself
+        return f"{100 * v:.0f}%"
+
+    text = iv._label_text(iv.LABEL_MIXTURE, np.array([1.0] * 6 + [0.95, 0.99893]), percent, 5)
+    assert text == "6 of 8 seeds at 100%, the other 2 in [95%, 99.9%]: the seed range [95%, 100%]"
