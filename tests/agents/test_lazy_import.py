@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.shipped_studies import shipped_studies
 from tests.study.conftest import TINY_STUDY
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -73,7 +74,7 @@ def test_loading_a_saved_lqr_imports_only_what_lqr_needs(tmp_path):
 
 
 def test_loading_the_shipped_studies_imports_neither_torch_nor_sb3():
-    studies = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "studies").glob("*.toml"))
+    studies = sorted(str(p.relative_to(ROOT)) for p in shipped_studies())
     assert len(studies) >= 5, studies
     code = (
         "import robustlab\n"

@@ -8,18 +8,15 @@ import pytest
 
 from robustlab.cli import main
 from robustlab.study import StudyError, load_study
+from tests.shipped_studies import shipped_studies
 from tests.study.conftest import TINY_STUDY
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_shipped_studies_validate():
-    import importlib.util
-
-    paths = sorted((ROOT / "studies").glob("*.toml"))
+    paths = shipped_studies()
     assert paths, "the project ships studies"
-    if importlib.util.find_spec("mujoco") is None:  # an optional extra (pip install ".[mujoco]")
-        paths = [p for p in paths if "mujoco" not in p.stem]
     for path in paths:
         spec = load_study(path)
         assert spec.name == path.stem
@@ -65,7 +62,7 @@ def test_shipped_drift_sweeps_ramp_over_2_s_then_hold_the_level():
     algo = ALGORITHMS["lqr"]
     lqr = algo.train(algo.make_config({}), None, 0, env_id="robustlab/ContinuousCartPole-v1").policy
     ramps = 0
-    for path in sorted((ROOT / "studies").glob("*.toml")):
+    for path in shipped_studies():
         for sweep in load_study(path).sweeps:
             tables = sweep.arguments.get("parameters", {}) if sweep.perturbation == "drift" else {}
             for parameter, table in tables.items():
