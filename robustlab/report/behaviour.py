@@ -319,7 +319,7 @@ def shaping_findings(table: pd.DataFrame) -> list[str]:
             "Lower nominal success, but not clearly with these seeds: "
             + "; ".join(
                 f"{row.variant} {row.variant_mean:.0%} against {row.baseline_mean:.0%} "
-                f"({row.diff_text})"
+                f"(paired difference per seed: {row.diff_text})"
                 for row in unclear.itertuples()
             )
             + "."

@@ -206,5 +206,5 @@ def test_a_lower_success_the_seeds_cannot_separate_is_still_said():
     assert "No shaped variant's nominal success is clearly lower than its baseline's" in lines[1]
     assert lines[2].startswith(
         "Lower nominal success, but not clearly with these seeds: ppo-angle 67% against 100% "
-        "(below 5 seeds: the seed range"
+        "(paired difference per seed: below 5 seeds: the seed range"
     )
