@@ -153,6 +153,25 @@ def crossed_label(entry: Any) -> str:
     return f"{entry.perturbation}.{entry.factor}"
 
 
+def check_space_entry(entry: Any, seen: set[str], source: Any, at: str, takes: str) -> None:
+    """One entry of a crossed ``space``: a registry perturbation, and a factor not already in
+    ``seen`` (which it joins). ``takes`` ends the unknown-perturbation message ("crossed sweeps
+    take registry perturbations")."""
+    from robustlab.wrappers import PERTURBATIONS
+
+    if entry.perturbation not in PERTURBATIONS:
+        raise StudyError(
+            source,
+            f"{at}.perturbation",
+            f"unknown perturbation {entry.perturbation!r}; known: "
+            f"{', '.join(sorted(PERTURBATIONS))} ({takes})",
+        )
+    label = crossed_label(entry)
+    if label in seen:
+        raise StudyError(source, f"{at}.factor", f"{label} is already in the space; give each once")
+    seen.add(label)
+
+
 def crossed_stack(space: Any, values: tuple[float, ...]) -> Perturbations:
     """The stack that realises one point of a crossed ``space``: one layer per perturbation, in
     order of first appearance, its entries' fixed arguments merged and their factors set."""
@@ -207,19 +226,7 @@ def check_crossed_sweep(sweep: Any, source: str, where: str) -> None:
     seen: set[str] = set()
     for j, entry in enumerate(sweep.space):
         at = f"{where}.space[{j}]"
-        if entry.perturbation not in PERTURBATIONS:
-            raise StudyError(
-                source,
-                f"{at}.perturbation",
-                f"unknown perturbation {entry.perturbation!r}; known: "
-                f"{', '.join(sorted(PERTURBATIONS))} (crossed sweeps take registry perturbations)",
-            )
-        label = crossed_label(entry)
-        if label in seen:
-            raise StudyError(
-                source, f"{at}.factor", f"{label} is already in the space; give each once"
-            )
-        seen.add(label)
+        check_space_entry(entry, seen, source, at, "crossed sweeps take registry perturbations")
         config = PERTURBATIONS[entry.perturbation].config
         argument = entry.factor.split(".")[0]
         if argument not in known_keys(config) and argument not in config.model_fields:

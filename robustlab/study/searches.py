@@ -240,7 +240,7 @@ def default_search_name(search: SearchSpec) -> str:
 def _check_space(spec: StudySpec, search: SearchSpec, source: str, where: str) -> int:
     """Validate a crossed search's ``space``; returns the index of its searched entry."""
     from robustlab.config import known_keys, unknown_keys_message
-    from robustlab.study.levels import crossed_label
+    from robustlab.study.levels import check_space_entry
     from robustlab.wrappers import PERTURBATIONS, validate_arguments
 
     mixed = [k for k in ("perturbation", "factor", "range", "arguments") if getattr(search, k)]
@@ -268,19 +268,7 @@ def _check_space(spec: StudySpec, search: SearchSpec, source: str, where: str) -
     seen: set[str] = set()
     for j, entry in enumerate(search.space):
         at = f"{where}.space[{j}]"
-        if entry.perturbation not in PERTURBATIONS:
-            raise StudyError(
-                source,
-                f"{at}.perturbation",
-                f"unknown perturbation {entry.perturbation!r}; known: "
-                f"{', '.join(sorted(PERTURBATIONS))} (searches take registry perturbations)",
-            )
-        label = crossed_label(entry)
-        if label in seen:
-            raise StudyError(
-                source, f"{at}.factor", f"{label} is already in the space; give each once"
-            )
-        seen.add(label)
+        check_space_entry(entry, seen, source, at, "searches take registry perturbations")
         if entry.range is not None:
             if entry.levels:
                 raise StudyError(source, at, "give range (searched) or levels (crossed), not both")
