@@ -113,6 +113,29 @@ def initial_states(keys: np.ndarray) -> np.ndarray:
     return out
 
 
+def episode_start(
+    key: np.ndarray | None,
+    seed: int | None,
+    np_random: np.random.Generator,
+    options: dict[str, Any] | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A single env's next episode: its key (``(1,)``: from ``seed``, else the next of the
+    chain, else one drawn from the env's own ``np_random`` on a first unseeded reset) and its
+    ``(1, 4)`` initial state (``options["state"]`` where given, else :func:`initial_states`)."""
+    if seed is not None:
+        key = streams.keys_from_seed(seed, 1)
+    elif key is None:
+        key = streams.keys_from_seed(int(np_random.integers(2**62)), 1)
+    else:
+        key = streams.next_keys(key)
+    if options and "state" in options:
+        state = np.asarray(options["state"], dtype=np.float64)
+        if state.size != 4:
+            raise ValueError(f"options['state']: expected 4 values, got shape {state.shape}")
+        return key, state.reshape(1, 4)
+    return key, initial_states(key)
+
+
 class CartPoleEnv(gym.Env[np.ndarray, Any]):
     """Cart-pole with gymnasium's physics and replaceable plant parameters.
 
@@ -180,20 +203,8 @@ class CartPoleEnv(gym.Env[np.ndarray, Any]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``options={"state": [x, x_dot, theta, theta_dot]}`` sets the state."""
         super().reset(seed=seed)
-        if seed is not None:
-            self._key = streams.keys_from_seed(seed, 1)
-        elif self._key is None:
-            self._key = streams.keys_from_seed(int(self.np_random.integers(2**62)), 1)
-        else:
-            self._key = streams.next_keys(self._key)
+        self._key, state = episode_start(self._key, seed, self.np_random, options)
         self.episode_key = self._key[0]
-        if options and "state" in options:
-            state = np.asarray(options["state"], dtype=np.float64)
-            if state.size != 4:
-                raise ValueError(f"options['state']: expected 4 values, got shape {state.shape}")
-            state = state.reshape(1, 4)
-        else:
-            state = initial_states(self._key)
         self._state = state
         obs = observe(state.T, bool(outside_limits(state, self._batch)[0]))
         return obs[0], {"episode_key": self.episode_key}

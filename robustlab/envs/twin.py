@@ -40,7 +40,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from robustlab import streams
-from robustlab.envs.cartpole import initial_states
+from robustlab.envs.cartpole import episode_start, initial_states
 from robustlab.envs.params import CartPoleParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -547,20 +547,8 @@ class LabCartPoleTwinEnv(gym.Env[np.ndarray, Any]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``options={"state": [x, x_dot, θ, θ_dot]}`` sets the state."""
         super().reset(seed=seed)
-        if seed is not None:
-            self._key = streams.keys_from_seed(seed, 1)
-        elif self._key is None:
-            self._key = streams.keys_from_seed(int(self.np_random.integers(2**62)), 1)
-        else:
-            self._key = streams.next_keys(self._key)
+        self._key, state = episode_start(self._key, seed, self.np_random, options)
         self.episode_key = self._key[0]
-        if options and "state" in options:
-            state = np.asarray(options["state"], dtype=np.float64)
-            if state.size != 4:
-                raise ValueError(f"options['state']: expected 4 values, got shape {state.shape}")
-            state = state.reshape(1, 4)
-        else:
-            state = initial_states(self._key)
         self._started = True
         obs = self.plant.reset(np.ones(1, dtype=bool), state)
         return obs[0], {"episode_key": self.episode_key}
