@@ -1,6 +1,11 @@
 """A tiny study, fast enough to run end to end many times."""
 
+import os
+import signal
+import subprocess
+import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -43,3 +48,42 @@ def tiny_study(tmp_path: Path) -> Path:
     path = tmp_path / "tiny.toml"
     path.write_text(TINY_STUDY)
     return path
+
+
+def kill_mid_eval_and_resume(
+    study: Path, tmp_path: Path, name: str, pattern: str, at_least: int, unmerged: str
+):
+    """Run ``study`` once uninterrupted (``tmp_path/ref``), then ``robustlab eval`` it in a
+    process killed with SIGKILL once ``at_least`` cells matching ``pattern`` are written, then
+    resume it in this process. Returns ``(reference run folder, resumed run folder, {finished
+    cell: mtime before the resume}, cells the uninterrupted run wrote)``; asserts the kill landed
+    mid-run, before the results table ``unmerged`` was written."""
+    from robustlab import run_study
+
+    reference = run_study(study, runs_root=tmp_path / "ref", reports_root=None, workers=1,
+                          quiet=True)  # fmt: skip
+    runs = tmp_path / "runs"
+    (runs / ".cache").mkdir(parents=True)
+    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "robustlab.cli", "eval", str(study), "--runs", str(runs),
+         "--quiet", "--workers", "1"],
+        cwd=Path(__file__).resolve().parents[2],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    cells = runs / name / "cells"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if cells.exists() and len(list(cells.glob(pattern))) >= at_least:
+            break
+        time.sleep(0.005)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    finished = sorted(p.name for p in cells.glob(pattern))
+    total = len(list((reference / "cells").glob(pattern)))
+    assert at_least <= len(finished) < total, "the kill must land mid-search"
+    assert not (runs / name / unmerged).exists()
+    stamps = {n: (cells / n).stat().st_mtime_ns for n in finished}
+    run_study(study, runs_root=runs, reports_root=None, workers=1, quiet=True)
+    return reference, runs / name, stamps, total

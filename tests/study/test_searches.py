@@ -1,12 +1,7 @@
 """Breaking-point searches in a study: validation, brackets, workers, resume after SIGKILL."""
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import textwrap
-import time
 import tomllib
 from pathlib import Path
 
@@ -19,6 +14,7 @@ from robustlab.results import SEARCH_RESULT_COLUMNS
 from robustlab.study import StudyError, parse_study
 from robustlab.study.runner import verify_run
 from robustlab.study.searches import plan_searches, probe_bound
+from tests.study.conftest import kill_mid_eval_and_resume
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -125,40 +121,16 @@ def test_the_probe_bound_holds(study, tmp_path):
 
 
 def test_sigkill_mid_search_then_resume_gives_the_uninterrupted_result(study, tmp_path):
-    reference = run_study(
-        study, runs_root=tmp_path / "ref", reports_root=None, workers=1, quiet=True
+    reference, resumed, stamps, total = kill_mid_eval_and_resume(
+        study, tmp_path, "limits", "*__probe*.parquet", 4, "searches.parquet"
     )
-    runs = tmp_path / "runs"
-    (runs / ".cache").mkdir(parents=True)
-    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "robustlab.cli", "eval", str(study), "--runs", str(runs),
-         "--quiet", "--workers", "1"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    cells = runs / "limits" / "cells"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if cells.exists() and len(list(cells.glob("*__probe*.parquet"))) >= 4:
-            break
-        time.sleep(0.005)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    finished = sorted(p.name for p in cells.glob("*__probe*.parquet"))
-    total = len(list((tmp_path / "ref" / "limits" / "cells").glob("*__probe*.parquet")))
-    assert 4 <= len(finished) < total, "the kill must land mid-search"
-    assert not (runs / "limits" / "searches.parquet").exists()
-    stamps = {name: (cells / name).stat().st_mtime_ns for name in finished}
-
-    run_study(study, runs_root=runs, reports_root=None, workers=1, quiet=True)
+    cells = resumed / "cells"
     for name, stamp in stamps.items():
         assert (cells / name).stat().st_mtime_ns == stamp, "finished probes are kept"
     assert len(list(cells.glob("*__probe*.parquet"))) == total
-    pd.testing.assert_frame_equal(_searches(runs / "limits"), _searches(reference))
+    pd.testing.assert_frame_equal(_searches(resumed), _searches(reference))
     pd.testing.assert_frame_equal(
-        pd.read_parquet(runs / "limits" / "episodes.parquet"),
+        pd.read_parquet(resumed / "episodes.parquet"),
         pd.read_parquet(reference / "episodes.parquet"),
     )
 

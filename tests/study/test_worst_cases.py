@@ -1,12 +1,7 @@
 """Worst cases in a study: validation, a tiny LQR study end to end, resume after SIGKILL."""
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import textwrap
-import time
 import tomllib
 from pathlib import Path
 
@@ -20,6 +15,7 @@ from robustlab.study import StudyError, parse_study, store
 from robustlab.study.cost import estimate_cost
 from robustlab.study.runner import verify_run
 from robustlab.study.worst_cases import candidate_bound, plan_worst_cases
+from tests.study.conftest import kill_mid_eval_and_resume
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -126,39 +122,16 @@ def test_entries_of_one_perturbation_make_one_layer():
 
 
 def test_sigkill_mid_worst_case_then_resume_gives_the_uninterrupted_result(study, tmp_path):
-    reference = run_study(study, runs_root=tmp_path / "ref", reports_root=None, workers=1,
-                          quiet=True)  # fmt: skip
-    runs = tmp_path / "runs"
-    (runs / ".cache").mkdir(parents=True)
-    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "robustlab.cli", "eval", str(study), "--runs", str(runs),
-         "--quiet", "--workers", "1"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    cells = runs / "worst" / "cells"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if cells.exists() and len(list(cells.glob("*__cand*.parquet"))) >= 10:
-            break
-        time.sleep(0.005)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    finished = sorted(p.name for p in cells.glob("*__cand*.parquet"))
-    total = len(list((tmp_path / "ref" / "worst" / "cells").glob("*__cand*.parquet")))
-    assert 10 <= len(finished) < total, "the kill must land mid-search"
-    assert not (runs / "worst" / "worst_cases.parquet").exists()
-    stamps = {name: (cells / name).stat().st_mtime_ns for name in finished}
-
-    run_study(study, runs_root=runs, reports_root=None, workers=1, quiet=True)
+    reference, resumed, stamps, total = kill_mid_eval_and_resume(
+        study, tmp_path, "worst", "*__cand*.parquet", 10, "worst_cases.parquet"
+    )
+    cells = resumed / "cells"
     for name, stamp in stamps.items():
         assert (cells / name).stat().st_mtime_ns == stamp, "finished candidates are kept"
     assert len(list(cells.glob("*__cand*.parquet"))) == total
-    pd.testing.assert_frame_equal(_table(runs / "worst"), _table(reference))
+    pd.testing.assert_frame_equal(_table(resumed), _table(reference))
     pd.testing.assert_frame_equal(
-        pd.read_parquet(runs / "worst" / "episodes.parquet"),
+        pd.read_parquet(resumed / "episodes.parquet"),
         pd.read_parquet(reference / "episodes.parquet"),
     )
 
