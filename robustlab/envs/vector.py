@@ -228,15 +228,24 @@ class CartPoleVectorEnv(VectorEnv):
         any_resetting = self.autoreset_mode is AutoresetMode.NEXT_STEP and bool(resetting.any())
         return (resetting, True) if any_resetting else (self._no_reset, False)
 
-    def step_outputs(self) -> tuple[np.ndarray, ...]:
-        """Fresh output arrays of one step: rows ``(4, N)``, float32 obs ``(N, 4)``, force,
-        rewards, terminated, truncated, done and the int8 failure codes."""
+    def pending_resets(self) -> np.ndarray:
+        """The ``(N,)`` mask of the envs that NEXT_STEP autoresets in the next step (all unset
+        when none does), without the check of whether any does that :meth:`step_resetting`
+        makes (the fused step counts them in its compiled pass)."""
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            return self._needs_reset
+        return self._no_reset
+
+    def step_outputs(self, obs: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """Fresh output arrays of one step: rows ``(4, N)``, float32 obs ``(N, 4)`` (``obs``
+        where given: a caller that keeps the observations to itself may reuse one array),
+        force, rewards, terminated, truncated, done and the int8 failure codes."""
         n = self.num_envs
         force, rewards = np.empty((2, n))
         terminated, truncated, done = np.empty((3, n), dtype=bool)
         return (
             np.empty((4, n)),
-            np.empty((n, 4), dtype=np.float32),
+            np.empty((n, 4), dtype=np.float32) if obs is None else obs,
             force,
             rewards,
             terminated,

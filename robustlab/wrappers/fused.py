@@ -21,7 +21,8 @@ Stages (one of each at most; anything else falls back to the wrappers, unchanged
   :func:`~robustlab.wrappers.latency.delay_rows`;
 - ``drift`` (:class:`~robustlab.wrappers.plant.DriftParametersKernel`) with constant, step,
   ramp and sine schedules whose values stay physically valid (no ``invalid_parameter``
-  endings): :func:`~robustlab.wrappers.plant.schedule_values`.
+  endings): :func:`~robustlab.wrappers.plant.schedule_value`, in one loop per schedule kind
+  (:func:`drift_slots`).
 
 Each stage is the one implementation of its perturbation's maths: a compiled pass over the
 batch in the perturbation's own module, which the layer calls when it steps alone and the fused
@@ -33,8 +34,13 @@ holds the fused and the layered steps equal bit for bit (observations, rewards, 
 and every layer's state). The sine schedule's ``math.sin`` (numba: the C library's) gave the
 same bits as numpy's ``np.sin`` on every argument tried on this platform
 (``tests/wrappers/test_plant.py``), so a sine drift gives the values it gave in numpy.
-``use_fused(False)`` (or ``ROBUSTLAB_FUSED=0``) turns the fused path off; the compiled and
-uncompiled switch of :mod:`robustlab.envs.compiled` applies to it too. Serial: no threads.
+The Python around the compiled call is kept small: whether any slot autoresets is counted in
+the compiled pass, and the arrays that never leave the stack (the env's observations under an
+observation stage, a stage's output read by the stage above, the layers' pending resets and
+kept observations) are allocated once per stack, not per step; what the user receives is
+fresh each step. ``use_fused(False)`` (or ``ROBUSTLAB_FUSED=0``) turns the fused path off;
+the compiled and uncompiled switch of :mod:`robustlab.envs.compiled` applies to it too.
+Serial: no threads.
 """
 
 from __future__ import annotations
@@ -47,13 +53,20 @@ from gymnasium.vector import AutoresetMode
 
 from robustlab import streams
 from robustlab.envs import compiled
-from robustlab.envs.cartpole import bad_discrete_action, checked_actions
+from robustlab.envs.cartpole import bad_discrete_action
 from robustlab.envs.compiled import first_bad_discrete, vector_step
 from robustlab.envs.vector import CartPoleVectorEnv
 from robustlab.streams import GOLDEN, NORMAL_TABLE, splitmix
 from robustlab.wrappers import latency, plant, sensor
 from robustlab.wrappers.latency import DelayObservationKernel, delay_rows
-from robustlab.wrappers.plant import DriftParametersKernel, schedule_values
+from robustlab.wrappers.plant import (
+    CONSTANT,
+    RAMP,
+    SINE,
+    STEP,
+    DriftParametersKernel,
+    schedule_value,
+)
 from robustlab.wrappers.sensor import GaussianObservationNoiseKernel, add_noise
 from robustlab.wrappers.views import BatchView
 
@@ -80,11 +93,41 @@ def is_fused() -> bool:
 # --- the compiled pass ---------------------------------------------------------------------------
 
 
+@compiled.inlined
+def drift_slots(
+    kind, relative, fields, p, elapsed, time_step, resetting, any_resetting, base, target
+):
+    """Drift schedule ``p`` of kind ``kind`` into ``target``, the plant's parameter, in the
+    slots that do not autoreset (``resetting``; ``any_resetting``: whether any does): its
+    value (:func:`~robustlab.wrappers.plant.schedule_value` at ``t = (count − 1) · time_step``
+    s), times ``base`` where ``relative``."""
+    if any_resetting:
+        for i in range(target.shape[0]):
+            v = schedule_value(kind, fields, p, i, np.float64(elapsed[i] - 1) * time_step[i])
+            if relative:
+                v = base[i] * v
+            target[i] = target[i] if resetting[i] else v
+    else:
+        for i in range(target.shape[0]):
+            v = schedule_value(kind, fields, p, i, np.float64(elapsed[i] - 1) * time_step[i])
+            target[i] = base[i] * v if relative else v
+
+
+@compiled.compiled
+def count_set(mask):
+    """How many entries of the bool ``mask`` are set (a sum LLVM vectorises)."""
+    count = 0
+    for i in range(mask.shape[0]):
+        count += np.int64(mask[i])
+    return count
+
+
 @compiled.compiled
 def before_physics(
+    resetting,
+    any_resetting,
     actions,
     discrete,
-    resetting,
     drift_elapsed,
     drift_kinds,
     drift_relative,
@@ -96,41 +139,60 @@ def before_physics(
     delay_elapsed,
 ):
     """The layers' part of a step before the physics: every layer counts the step of the
-    slots that do not autoreset, and the drift writes their schedules' values into the
-    plant's parameters (``drift_targets``, ``P`` arrays of ``(N,)``; ``P = 0``: no drift).
-    Returns ``-1 - i`` for a bad discrete action ``i``, having changed nothing, else 0."""
+    slots that do not autoreset (``any_resetting``: whether any does), and the drift writes
+    their schedules' values (:func:`~robustlab.wrappers.plant.schedule_value` at
+    ``t = (count − 1) · time_step`` s) into the plant's parameters (``drift_targets``, ``P``
+    arrays of ``(N,)``; ``P = 0``: no drift). Returns ``-1 - i`` for a bad discrete action
+    ``i``, having changed nothing, else 0. Every loop is over ``range(N)`` with a select, not a
+    branch, where a slot autoresets: LLVM compiles each to straight-line code."""
     if discrete:
         bad = first_bad_discrete(actions)
         if bad >= 0:
             return -1 - bad
     n = resetting.shape[0]
-    if drift_elapsed.shape[0] == n:
-        t = np.empty(n)
-        for i in range(n):
-            if not resetting[i]:
-                drift_elapsed[i] += 1
-            t[i] = np.float64(drift_elapsed[i] - 1) * drift_time_step[i]
-        values = np.empty(n)
-        for p in range(drift_kinds.shape[0]):
-            schedule_values(
-                drift_kinds[p], drift_relative[p], drift_fields, p, t, drift_base[p], values
-            )
-            target = drift_targets[p]
-            for i in range(n):
-                if not resetting[i]:
-                    target[i] = values[i]
-    for elapsed in (noise_elapsed, delay_elapsed):
+    for elapsed in (drift_elapsed, noise_elapsed, delay_elapsed):
         if elapsed.shape[0] == n:
-            for i in range(n):
-                if not resetting[i]:
+            if any_resetting:
+                for i in range(n):
+                    elapsed[i] += np.int64(not resetting[i])
+            else:
+                for i in range(n):
                     elapsed[i] += 1
+    if drift_elapsed.shape[0] == n:
+        for p in range(drift_kinds.shape[0]):
+            kind, relative = drift_kinds[p], drift_relative[p]
+            base, target = drift_base[p], drift_targets[p]
+            # One loop per kind, each with its kind a constant: the compiler drops the other
+            # kinds' branches from the loop and vectorises what is left.
+            if kind == CONSTANT:
+                drift_slots(CONSTANT, relative, drift_fields, p, drift_elapsed, drift_time_step,
+                            resetting, any_resetting, base, target)  # fmt: skip
+            elif kind == STEP:
+                drift_slots(STEP, relative, drift_fields, p, drift_elapsed, drift_time_step,
+                            resetting, any_resetting, base, target)  # fmt: skip
+            elif kind == RAMP:
+                drift_slots(RAMP, relative, drift_fields, p, drift_elapsed, drift_time_step,
+                            resetting, any_resetting, base, target)  # fmt: skip
+            else:
+                drift_slots(SINE, relative, drift_fields, p, drift_elapsed, drift_time_step,
+                            resetting, any_resetting, base, target)  # fmt: skip
     return 0
+
+
+@compiled.compiled
+def restart_keys(resetting, keys, elapsed):
+    """The slots that autoreset: each key moves one step along its chain, the count restarts."""
+    for i in range(resetting.shape[0]):
+        if resetting[i]:
+            keys[i] = splitmix(keys[i] + GOLDEN)
+            elapsed[i] = 0
 
 
 @compiled.compiled
 def after_physics(
     resetting,
-    rows,
+    any_resetting,
+    every_slot,
     obs,
     drift_keys,
     drift_elapsed,
@@ -146,6 +208,7 @@ def after_physics(
     noise_out,
     noise_obs,
     table,
+    noise_words,
     delay_keys,
     delay_elapsed,
     delay_buffer,
@@ -157,9 +220,12 @@ def after_physics(
     delay_previous,
     delay_out,
     delay_obs,
+    kept,
+    done,
+    pending,
 ):
     """The layers' part of a step after the physics, on its float32 observations ``obs``
-    (``rows``: every slot's index).
+    (``every_slot``: an all-true mask; ``any_resetting``: whether any slot autoresets).
 
     In the slots that autoreset every layer's key moves one step along its chain and its step
     count restarts at 0, and the drift puts back the nominal parameters; ``drift_values``
@@ -169,31 +235,31 @@ def after_physics(
     (:func:`~robustlab.wrappers.sensor.add_noise`; ``noise_out``: the noise added) and the
     delay line (:func:`~robustlab.wrappers.latency.delay_rows`: its ``(L, N, D)`` buffer
     written at ``delay_head``; ``delay_out``: the delay in force), whose autoreset slots then
-    restart from their first observation."""
+    restart from their first observation. Last, the stack's observations are copied into
+    ``kept`` (``(N, D)``), what its layers keep as their last ones, and the step's ``done``
+    into each row of ``pending`` (``(layers, N)``), each layer's resets to come."""
     n = resetting.shape[0]
     dims = obs.shape[1]
     if drift_keys.shape[0] == n:
-        for i in range(n):
-            if resetting[i]:
-                drift_keys[i] = splitmix(drift_keys[i] + GOLDEN)
-                drift_elapsed[i] = 0
+        if any_resetting:
+            restart_keys(resetting, drift_keys, drift_elapsed)
         for p in range(drift_values.shape[0]):
             base, nominal, target = drift_base[p], drift_nominal[p], drift_targets[p]
+            if any_resetting:
+                for i in range(n):
+                    if resetting[i]:
+                        base[i] = nominal[i]
+                        target[i] = base[i]
             for i in range(n):
-                if resetting[i]:
-                    base[i] = nominal[i]
-                    target[i] = base[i]
                 drift_values[p, i] = target[i]
     below = obs
     for s in range(stages.shape[0]):
         if stages[s] == NOISE:
-            for i in range(n):
-                if resetting[i]:
-                    noise_keys[i] = splitmix(noise_keys[i] + GOLDEN)
-                    noise_elapsed[i] = 0
+            if any_resetting:
+                restart_keys(resetting, noise_keys, noise_elapsed)
             add_noise(
-                noise_keys, noise_elapsed, rows, noise_active, noise_std, below, noise_out,
-                noise_obs, table,
+                noise_keys, noise_elapsed, every_slot, True, noise_active, noise_std, below,
+                noise_out, noise_obs, table, noise_words,
             )  # fmt: skip
             below = noise_obs
         else:
@@ -201,31 +267,41 @@ def after_physics(
                 delay_keys, delay_elapsed, delay_steps, delay_spread, delay_previous, delay_out,
                 delay_fixed, delay_jittered, delay_buffer, delay_head, below, delay_obs,
             )  # fmt: skip
-            for i in range(n):
-                if resetting[i]:  # a new episode: every stored sample is its first
-                    delay_keys[i] = splitmix(delay_keys[i] + GOLDEN)
-                    delay_elapsed[i] = 0
-                    delay_out[i] = 0
-                    for h in range(delay_buffer.shape[0]):
+            if any_resetting:
+                for i in range(n):
+                    if resetting[i]:  # a new episode: every stored sample is its first
+                        delay_keys[i] = splitmix(delay_keys[i] + GOLDEN)
+                        delay_elapsed[i] = 0
+                        delay_out[i] = 0
+                        for h in range(delay_buffer.shape[0]):
+                            for d in range(dims):
+                                delay_buffer[h, i, d] = below[i, d]
                         for d in range(dims):
-                            delay_buffer[h, i, d] = below[i, d]
-                    for d in range(dims):
-                        delay_obs[i, d] = below[i, d]
+                            delay_obs[i, d] = below[i, d]
             below = delay_obs
+    source, target = below.reshape(-1), kept.reshape(-1)
+    for k in range(target.shape[0]):
+        target[k] = source[k]
+    for layer in range(pending.shape[0]):
+        for i in range(n):
+            pending[layer, i] = done[i]
 
 
 @compiled.compiled
-def fused_step(before, env_args, outputs, after):
-    """One step of a fused stack in one call: :func:`before_physics` (its arguments in
-    ``before``), :func:`~robustlab.envs.compiled.vector_step` (``env_args``, ``outputs``),
+def fused_step(resetting, before, env_args, outputs, after):
+    """One step of a fused stack in one call, ``resetting`` the slots that autoreset in it:
+    :func:`before_physics` (its other arguments in ``before``),
+    :func:`~robustlab.envs.compiled.vector_step` (``env_args``, ``outputs``),
     :func:`after_physics` (``after``). Returns ``vector_step``'s count of failed envs, or
-    ``-1 - i`` for a bad discrete action ``i``, having changed nothing."""
-    bad = before_physics(*before)
+    ``-1 - i`` for a bad discrete action ``i``, having changed nothing; and whether any slot
+    autoresets."""
+    any_resetting = count_set(resetting) > 0
+    bad = before_physics(resetting, any_resetting, *before)
     if bad < 0:
-        return bad
+        return bad, any_resetting
     failed = vector_step(*env_args, *outputs)
-    after_physics(*after)
-    return failed
+    after_physics(resetting, any_resetting, *after)
+    return failed, any_resetting
 
 
 compiled.refresh_caches(globals(), streams, compiled, sensor, latency, plant)
@@ -293,13 +369,19 @@ def plan(wrapper: Any) -> FusedStack | None:
 
 
 class FusedStack:
-    """The layers of a fusable stack (innermost first) on their batched cart-pole."""
+    """The layers of a fusable stack (innermost first) on their batched cart-pole.
+
+    What a step hands to the user (observations, rewards, dones, infos) is a fresh array each
+    step, as the layers' own steps give; what stays inside the stack (the env's observations
+    under an observation stage, a stage's output that a stage above reads, the copy of the
+    stack's observations its layers keep) is written into arrays allocated once, here.
+    """
 
     def __init__(self, env: CartPoleVectorEnv, layers: list[Any]):
         self.env = env
         self.layers = layers
-        self.n = env.num_envs
-        self.rows = np.arange(self.n)
+        self.n = n = env.num_envs
+        self.every_slot = np.ones(n, dtype=np.bool_)
         self.noise = self.delay = self.drift = None
         stages = []
         for layer in layers:
@@ -334,6 +416,45 @@ class FusedStack:
             elif layer is self.delay:
                 last = "delay"
             self.outputs_of.append(last)
+        self.output = self.outputs_of[-1]
+        dims = env.single_observation_space.shape[0]
+        inner = {which for which in (None, "noise", "delay") if which != self.output}
+        self._inner = {which: np.zeros((n, dims), dtype=np.float32) for which in inner}
+        """The outputs that never leave the stack, one array each for every step."""
+        self._kept = np.zeros((n, dims), dtype=np.float32)
+        """The copy of the stack's observations that the layers returning them keep."""
+        self._pending = np.zeros((len(layers), n), dtype=bool)
+        """Each layer's ``_pending`` after a fused step (row ``l``: layer ``l``)."""
+        self._not_ended = np.zeros((len(layers), n), dtype=bool)
+        """Each layer's ``_ended_here`` after a fused step (no fusable layer ends episodes)."""
+        self._records = [
+            (layer, layer.kernel.name, f"_{layer.kernel.name}", which) for layer, which in
+            zip(layers, self.outputs_of, strict=True)
+        ]  # fmt: skip
+        """Per layer: itself, its info's key and mask key, the output it returns."""
+        if self.drift is not None:
+            self._drift_masks = [f"_{name}" for name in self.drift_names]
+        self._no_noise = (_NO_KEYS, _NO_STEPS, _NO_STEPS, *[np.zeros((0, dims), np.float32)] * 3)
+        line = np.zeros((1, 0, dims), dtype=np.float32)
+        self._no_delay = (_NO_KEYS, _NO_STEPS, line, 0, _NO_STEPS, _NO_KEYS, -1, False,
+                          _NO_STEPS, _NO_STEPS, line[0])  # fmt: skip
+
+    def _drift_arguments(self) -> tuple:
+        """The drift's arrays, in :func:`after_physics`'s order, and this step's values."""
+        if self.drift is None:
+            return _NO_DRIFT
+        drift, names, params = self.drift.kernel, self.drift_names, self.env.params
+        if len(names) == 1:  # tuples of one, without the loops
+            name = names[0]
+            base, nominal = (drift.base[name],), (drift.nominal[name],)
+            targets = (getattr(params, name),)
+        else:
+            base = tuple([drift.base[name] for name in names])
+            nominal = tuple([drift.nominal[name] for name in names])
+            targets = tuple([getattr(params, name) for name in names])
+        return (drift.keys, drift.elapsed, self.drift_kinds, self.drift_relative,
+                self.drift_fields, base, nominal, targets, drift.time_step,
+                np.empty((len(names), self.n)))  # fmt: skip
 
     def step(
         self, actions: Any
@@ -341,102 +462,54 @@ class FusedStack:
         """One step of the whole stack (what the outermost layer's ``step`` returns)."""
         from robustlab.wrappers.adapter import check_actions
 
-        env, n = self.env, self.n
-        actions = check_actions(actions, env.single_action_space, n)
-        a = checked_actions(actions, env.action_mode, n)
-        resetting, any_resetting = env.step_resetting()
-        outputs = env.step_outputs()
+        env, n, inner = self.env, self.n, self._inner
+        a = check_actions(actions, env.single_action_space, n).reshape(n)  # as checked_actions
+        resetting = env.pending_resets()
+        outputs = env.step_outputs(inner.get(None))
         env_args = env.step_arguments(a, resetting)
         physics = compiled.kernels()
         kernels = COMPILED if physics is compiled.COMPILED else PLAIN
-
-        drift = self.drift.kernel if self.drift is not None else None
-        if drift is not None:
-            names = self.drift_names
-            drift_args = (
-                drift.keys,
-                drift.elapsed,
-                self.drift_kinds,
-                self.drift_relative,
-                self.drift_fields,
-                tuple([drift.base[name] for name in names]),
-                tuple([drift.nominal[name] for name in names]),
-                tuple([getattr(env.params, name) for name in names]),
-                drift.time_step,
-                np.empty((len(names), n)),
-            )
-        else:
-            drift_args = _NO_DRIFT
         obs_shape = outputs[1].shape
+
+        drift_args = self._drift_arguments()
         if self.noise is not None:
             noise = self.noise.kernel
             noise_out = np.empty(obs_shape, dtype=np.float32)
-            noise_obs = np.empty(obs_shape, dtype=np.float32)
-            noise_args = (
-                noise.keys,
-                noise.elapsed,
-                self.noise_active,
-                noise.std,
-                noise_out,
-                noise_obs,
-            )
+            noise_obs = inner["noise"] if "noise" in inner else np.empty_like(noise_out)
+            noise_args = (noise.keys, noise.elapsed, self.noise_active, noise.std, noise_out,
+                          noise_obs, NORMAL_TABLE, noise.words)  # fmt: skip
         else:
-            unused = np.zeros((0, obs_shape[1]), dtype=np.float32)
-            noise_args = (_NO_KEYS, _NO_STEPS, _NO_STEPS, unused, unused, unused)
+            noise_args = (*self._no_noise, NORMAL_TABLE, _NO_KEYS)
         if self.delay is not None:
             delay = self.delay.kernel
             line = delay.line
             head = (line.head + 1) % line.length
             delay_out = np.empty(n, dtype=np.int64)
-            delay_obs = np.empty(obs_shape, dtype=np.float32)
-            delay_args = (
-                delay.keys,
-                delay.elapsed,
-                line.buffer,
-                head,
-                delay.delay_steps,
-                delay.spread,
-                -1 if delay.fixed is None else int(delay.fixed),
-                bool(delay.jittered),
-                delay.delay,
-                delay_out,
-                delay_obs,
-            )
+            delay_obs = inner["delay"] if "delay" in inner else np.empty(obs_shape, np.float32)
+            delay_args = (delay.keys, delay.elapsed, line.buffer, head, delay.delay_steps,
+                          delay.spread, -1 if delay.fixed is None else int(delay.fixed),
+                          bool(delay.jittered), delay.delay, delay_out, delay_obs)  # fmt: skip
         else:
-            buffer = np.zeros((1, 0, obs_shape[1]), dtype=np.float32)
-            delay_args = (
-                _NO_KEYS,
-                _NO_STEPS,
-                buffer,
-                0,
-                _NO_STEPS,
-                _NO_KEYS,
-                -1,
-                False,
-                _NO_STEPS,
-                _NO_STEPS,
-                buffer[0],
-            )
+            delay_args = self._no_delay
         d_keys, d_elapsed, kinds, relative, fields, base, nominal, targets, d_step, values = (
             drift_args
         )
-        n_elapsed, l_elapsed = noise_args[1], delay_args[1]
-        failed = compiled.call(
+        failed, any_resetting = compiled.call(
             kernels.fused_step,
-            (a, env_args[2], resetting, d_elapsed, kinds, relative, fields, base, targets,
-             d_step, n_elapsed, l_elapsed),
+            resetting,
+            (a, env_args[2], d_elapsed, kinds, relative, fields, base, targets, d_step,
+             noise_args[1], delay_args[1]),
             env_args,
             outputs,
-            (resetting, self.rows, outputs[1], d_keys, d_elapsed, base, nominal, targets, values,
-             self.stages, *noise_args, NORMAL_TABLE, *delay_args),
+            (self.every_slot, outputs[1], d_keys, d_elapsed, base,
+             nominal, targets, values, self.stages, *noise_args, *delay_args, self._kept,
+             outputs[6], self._pending),
         )  # fmt: skip
         if failed < 0:  # nothing has changed
             raise bad_discrete_action(a[-1 - failed])
         obs, reward, terminated, truncated, info = env.finish_step(
             a, outputs, failed, resetting, any_resetting, physics
         )
-        live = ~resetting if any_resetting else self.top._all
-        recorded = np.ones(n, dtype=bool)  # noise and delay: every slot, stepped or reset
         results = {None: obs}
         if self.noise is not None:
             noise.noise = noise_out
@@ -445,22 +518,35 @@ class FusedStack:
             line.head = head
             delay.delay = delay_out
             results["delay"] = delay_obs
-        done = outputs[6]
-        out = results[self.outputs_of[-1]]
-        returned = out.copy()  # what the layers that return ``out`` keep as their last obs
-        for layer, which in zip(self.layers, self.outputs_of, strict=True):
-            name = layer.kernel.name
+        self._record(info, drift_args, results, resetting, any_resetting)
+        return results[self.output], reward, terminated, truncated, info
+
+    def _record(
+        self,
+        info: dict[str, Any],
+        drift_args: tuple,
+        results: dict[str | None, np.ndarray],
+        resetting: np.ndarray,
+        any_resetting: bool,
+    ) -> None:
+        """Every layer's info and the state its own step would leave (last observations, the
+        drift's values; the compiled pass has written their pending resets)."""
+        live = ~resetting if any_resetting else self.top._all
+        recorded = None  # noise and delay: every slot, stepped or reset
+        for index, (layer, key, mask_key, which) in enumerate(self._records):
             if layer is self.drift:
-                drift.values = {name: drift_args[-1][p] for p, name in enumerate(names)}
+                drift, values = layer.kernel, drift_args[-1]
+                drift.values = {name: values[p] for p, name in enumerate(self.drift_names)}
                 drift.invalid = drift._no_failure
                 if not any_resetting or live.any():
-                    values = {**drift.values, **{f"_{k}": live for k in names}}
-                    info[name], info[f"_{name}"] = values, live
-            elif layer is self.noise:
-                info[name], info[f"_{name}"] = noise_out, recorded
+                    masks = dict.fromkeys(self._drift_masks, live)
+                    info[key], info[mask_key] = {**drift.values, **masks}, live
             else:
-                info[name], info[f"_{name}"] = delay_out, recorded
-            layer._pending = done.copy()
-            layer._ended_here = np.zeros(n, dtype=bool)
-            layer._last_obs = returned if which == self.outputs_of[-1] else results[which]
-        return out, reward, terminated, truncated, info
+                if recorded is None:
+                    recorded = self.every_slot.copy()
+                kernel = layer.kernel
+                info[key] = kernel.noise if layer is self.noise else kernel.delay
+                info[mask_key] = recorded
+            layer._pending = self._pending[index]
+            layer._ended_here = self._not_ended[index]
+            layer._last_obs = self._kept if which == self.output else results[which]

@@ -216,6 +216,19 @@ def delay_rows(
     (:mod:`robustlab.wrappers.fused`)."""
     length = buffer.shape[0]
     dims = below.shape[1]
+    if not jittered and fixed >= 0:
+        # One age for every slot: flat copies of whole rows, which LLVM turns into vector
+        # loads and stores (measured at N = 4096: about a third of the time of a loop over
+        # slots and dimensions).
+        newest, source, target = buffer[head].reshape(-1), below.reshape(-1), out.reshape(-1)
+        for k in range(source.shape[0]):
+            newest[k] = source[k]
+        oldest = buffer[(head - fixed) % length].reshape(-1)
+        for k in range(target.shape[0]):
+            target[k] = oldest[k]
+        for i in range(keys.shape[0]):
+            delay[i] = min(elapsed[i], steps[i])
+        return
     for i in range(keys.shape[0]):
         for d in range(dims):
             buffer[head, i, d] = below[i, d]

@@ -6,6 +6,7 @@ on any 1-D Box observation, in the observation's own units (m, m/s, rad, rad/s o
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from typing import Any, Literal
 
@@ -29,6 +30,10 @@ from robustlab.wrappers.kernel import (
 )
 
 PerDimension = float | tuple[float, ...]
+
+LITTLE_ENDIAN = sys.byteorder == "little"
+"""Whether a uint64 read as four uint16 gives its 16-bit quarters lowest first
+(:func:`add_noise`)."""
 
 
 def _shared_draw(masks: Sequence[np.ndarray], words: int) -> str | None:
@@ -81,25 +86,46 @@ def _widen(space: spaces.Space, dims: np.ndarray) -> spaces.Space:
 
 
 @compiled.compiled
-def add_noise(keys, elapsed, index, active, std, below, noise, out, table):
-    """The Gaussian noise stage of the slots ``index`` (int64): for slot ``i``, draw
+def add_noise(keys, elapsed, mask, every, active, std, below, noise, out, table, words):
+    """The Gaussian noise stage of the slots where ``mask`` (bool, ``(N,)``) is set
+    (``every``: whether it is set everywhere): for slot ``i``, draw
     ``elapsed[i]`` of its key ``keys[i]`` gives one standard normal per dimension of
     ``active`` (the ``k``-th to ``active[k]``), times ``std[i, k]``; ``noise[i]`` receives
     the noise (0 elsewhere) and ``out[i]`` is ``below[i] + noise[i]`` (``out`` may be
     ``below``). The only form of this maths: the layer runs it, and so does the fused step
-    (:mod:`robustlab.wrappers.fused`), one pass over the batch each."""
+    (:mod:`robustlab.wrappers.fused`), one pass over the batch each.
+
+    With noise on every one of 4 dimensions and every slot, the draws' words go into the
+    ``(N,)`` uint64 scratch ``words`` first; their 16-bit quarters, read as a uint16 array,
+    are then the table's indices in the order of the flat ``(N·4,)`` arrays, so the second
+    pass is one flat loop (same operations, same bits; measured at N = 4096 about two
+    thirds of the time of the loop over slots). Elsewhere ``words`` is not used."""
     n_active = active.shape[0]
     dims = below.shape[1]
     n_words = np.uint64((n_active + 3) // 4)
-    if n_active == 4 and dims == 4:  # every dimension, one word: a loop LLVM unrolls
-        for i in index:
-            w = draw_word(keys[i], np.uint64(elapsed[i]), n_words, 0)
-            for q in range(4):
-                z = normal_of(w, q, table) * std[i, q]
-                noise[i, q] = z
-                out[i, q] = below[i, q] + z
+    if every and n_active == 4 and dims == 4 and LITTLE_ENDIAN:
+        for i in range(words.shape[0]):
+            words[i] = draw_word(keys[i], np.uint64(elapsed[i]), n_words, 0)
+        quarters = words.view(np.uint16)  # little-endian: bits 16q… of word i at 4i + q
+        s, b = std.reshape(-1), below.reshape(-1)
+        z, o = noise.reshape(-1), out.reshape(-1)
+        for k in range(quarters.shape[0]):
+            v = table[quarters[k]] * s[k]
+            z[k] = v
+            o[k] = b[k] + v
         return
-    for i in index:
+    if n_active == 4 and dims == 4:  # every dimension, one word: a loop LLVM unrolls
+        for i in range(mask.shape[0]):
+            if mask[i]:
+                w = draw_word(keys[i], np.uint64(elapsed[i]), n_words, 0)
+                for q in range(4):
+                    z = normal_of(w, q, table) * std[i, q]
+                    noise[i, q] = z
+                    out[i, q] = below[i, q] + z
+        return
+    for i in range(mask.shape[0]):
+        if not mask[i]:
+            continue
         key, draw = keys[i], np.uint64(elapsed[i])
         for d in range(dims):
             noise[i, d] = 0
@@ -178,32 +204,37 @@ class GaussianObservationNoiseKernel(Kernel[GaussianObservationNoiseConfig]):
         self.std = self.per_slot([s[self.active] for s in stds], space.dtype)
         """``(N, active)`` standard deviations."""
         self.noise = np.zeros((self.num_envs, space.shape[0]), dtype=space.dtype)
-        self.slots = np.arange(self.num_envs)
+        self.words = np.zeros(self.num_envs, dtype=np.uint64)
+        """``(N,)`` scratch of :func:`add_noise`."""
+        self._every_slot = np.ones(self.num_envs, dtype=np.bool_)
 
     def observation_space(self, space: spaces.Space) -> spaces.Space:
         return _widen(space, self.active)
 
-    def _add_noise(self, obs: np.ndarray, index: np.ndarray) -> None:
+    def _add_noise(self, obs: np.ndarray, mask: BoolArray | None) -> None:
+        """:func:`add_noise` of the slots ``mask`` of ``obs``, in place (None: every slot)."""
         compiled.call(
             kernels().add_noise,
             self.keys,
             self.elapsed,
-            index,
+            self._every_slot if mask is None else mask,
+            mask is None,
             self.active,
             self.std,
             obs,
             self.noise,
             obs,
             NORMAL_TABLE,
+            self.words,
         )
 
     def reset_observation(self, batch: StepBatch, mask: BoolArray) -> None:
-        self._add_noise(batch.obs, np.flatnonzero(mask))
+        self._add_noise(batch.obs, np.asarray(mask, dtype=np.bool_))
         batch.record(self.name, self.noise)
 
     def after_step(self, batch: StepBatch, live: BoolArray) -> None:
         self.noise = np.empty_like(self.noise)  # a new array per step: infos are kept by users
-        self._add_noise(batch.obs, self.slots)
+        self._add_noise(batch.obs, None)
         batch.record(self.name, self.noise)
 
 

@@ -221,3 +221,15 @@ def test_a_masked_reset_keeps_the_other_observations_and_the_state_option_broadc
     assert info["_episode_key"].tolist() == mask.tolist()
     with pytest.raises(ValueError, match=r"options\['state'\]: expected shape \(4,\) or \(3, 4\)"):
         envs.reset(options={"state": np.zeros((2, 4))})
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_pending_resets_are_the_envs_the_next_step_autoresets(mode):
+    envs = CartPoleVectorEnv(num_envs=3, max_episode_steps=2, autoreset_mode=mode)
+    envs.reset(seed=0)
+    assert not envs.pending_resets().any()
+    envs.step(np.zeros((3, 1), np.float32))
+    envs.step(np.zeros((3, 1), np.float32))  # every episode is truncated here
+    expected = mode is AutoresetMode.NEXT_STEP
+    assert envs.pending_resets().tolist() == [expected] * 3
+    assert envs.step_resetting()[1] == expected

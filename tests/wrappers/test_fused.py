@@ -45,6 +45,7 @@ FUSABLE = {
     "noise+delay+drift": [NOISE, DELAY, DRIFT],
     "drift+delay+noise": [DRIFT, JITTER, NOISE_ALL],
     "delay+noise": [DELAY, NOISE],
+    "benchmark": [NOISE_ALL, DELAY, ("drift", {"parameters": {"pole_half_length": RAMP}})],
 }
 
 
@@ -189,12 +190,12 @@ def test_the_layers_and_the_fused_step_run_one_implementation():
 
     assert fused.add_noise is sensor.add_noise
     assert fused.delay_rows is latency.delay_rows
-    assert fused.schedule_values is plant.schedule_values
+    assert fused.schedule_value is plant.schedule_value
     # and the uncompiled fused step calls the stages' own uncompiled twins
     plain = fused.PLAIN.after_physics.__globals__
     assert plain["add_noise"] is sensor.PLAIN.add_noise
     assert plain["delay_rows"] is latency.PLAIN.delay_rows
-    assert plain["schedule_values"] is plant.PLAIN.schedule_values
+    assert fused.PLAIN.before_physics.__globals__["schedule_value"] is plant.PLAIN.schedule_value
 
 
 def test_a_changed_dependency_empties_the_stale_disk_cache(monkeypatch):
@@ -218,3 +219,39 @@ def test_a_changed_dependency_empties_the_stale_disk_cache(monkeypatch):
     finally:
         if good is not None:
             stamp.write_text(good)
+
+
+def _data_arrays(result) -> list[np.ndarray]:
+    """A step's observations, rewards, dones and info values (not the info masks, which the
+    layers share from step to step, fused or not)."""
+    obs, reward, terminated, truncated, info = result
+    arrays = [obs, reward, terminated, truncated]
+    for key, value in info.items():
+        items = value.items() if isinstance(value, dict) else [(key, value)]
+        arrays += [v for k, v in items if not k.startswith("_")]
+    return arrays
+
+
+@pytest.mark.parametrize("case", ["benchmark", "drift+delay+noise", "noise", "drift"])
+def test_what_a_fused_step_returns_is_the_users_to_keep_and_change(case):
+    # The fused stack reuses its inner arrays from step to step; none of them may be what it
+    # hands out: every step's results are new arrays, and a user who writes into the
+    # observations, rewards and dones changes nothing after (infos are the user's to keep,
+    # not to change: a delay's info is also its state, fused or not).
+    stack = FUSABLE[case]
+    mine, theirs = _make(stack), _make(stack)
+    mine.reset(seed=4), theirs.reset(seed=4)
+    rng = np.random.default_rng(4)
+    kept = []
+    for t in range(STEPS):
+        action = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        a = _fused(True, lambda x=action: mine.step(x))
+        b = _fused(False, lambda x=action: theirs.step(x))
+        _assert_same(a, b, f"step {t}")
+        _assert_same(_state(mine), _state(theirs), f"state after step {t}")
+        arrays = _data_arrays(a)
+        for earlier in kept:
+            assert not any(np.shares_memory(x, y) for x in arrays for y in earlier), t
+        kept.append(arrays)
+        for x in arrays[:4]:
+            x[...] = 7

@@ -466,3 +466,34 @@ def test_a_study_sweeps_seconds_with_the_rows_of_the_same_sweep_in_steps(tmp_pat
             steps.loc[steps.level == b, columns].reset_index(drop=True),
         )
     assert seconds.loc[seconds.level == 0.2, "success"].mean() < 1  # 10 steps break LQR
+
+
+@pytest.mark.parametrize("path", ["compiled", "uncompiled"])
+@pytest.mark.parametrize("fixed", [0, 1, 3])
+def test_one_delay_for_every_slot_gives_what_the_per_slot_path_gives(path, fixed):
+    # delay_rows copies whole rows when every slot has the same delay and no jitter; the
+    # per-slot path (``fixed < 0``: each slot reads at its own ``steps``) is the reference.
+    from robustlab.envs import compiled
+    from robustlab.wrappers import latency
+
+    kernels = latency.COMPILED if path == "compiled" else latency.PLAIN
+    n, length, dims = 9, 4, 4
+    rng = np.random.default_rng(fixed)
+    keys, spread = np.zeros(n, dtype=np.uint64), np.zeros(n, dtype=np.uint64)
+    elapsed, steps = rng.integers(0, 6, n), np.full(n, fixed)
+    start = rng.standard_normal((length, n, dims)).astype(np.float32)
+    samples = rng.standard_normal((5, n, dims)).astype(np.float32)
+    runs = []
+    for f in (fixed, -1):
+        buffer, out, delay = start.copy(), np.empty((n, dims), np.float32), np.empty(n, np.int64)
+        run = []
+        for head, below in zip((1, 2, 3, 0, 1), samples, strict=True):
+            compiled.call(
+                kernels.delay_rows, keys, elapsed, steps, spread, delay, delay, f, False,
+                buffer, head, below, out,
+            )  # fmt: skip
+            run.append((buffer.copy(), out.copy(), delay.copy()))
+        runs.append(run)
+    for mine, theirs in zip(*runs, strict=True):
+        for a, b in zip(mine, theirs, strict=True):
+            np.testing.assert_array_equal(a, b)

@@ -225,3 +225,32 @@ def test_a_loss_longer_than_the_episode_is_named():
         "longer than the episode (500 steps); expected at most 500 (a reading lost for the rest "
         "of the episode)"
     )
+
+
+@pytest.mark.parametrize("path", ["compiled", "uncompiled"])
+def test_the_flat_noise_pass_gives_the_bits_of_the_loop_over_slots(path):
+    # add_noise's pass for noise on all four dimensions of every slot reads the draws' words
+    # as uint16 table indices; it must give what the loop over slots and the stream give.
+    from robustlab import streams
+    from robustlab.envs import compiled
+    from robustlab.wrappers import sensor
+
+    kernels = sensor.COMPILED if path == "compiled" else sensor.PLAIN
+    n = 37
+    rng = np.random.default_rng(0)
+    keys = rng.integers(0, 2**63, n, dtype=np.uint64)
+    elapsed = rng.integers(0, 500, n)
+    std = rng.uniform(0.0, 0.1, (n, 4)).astype(np.float32)
+    below = rng.standard_normal((n, 4)).astype(np.float32)
+    results = []
+    for every in (True, False):
+        noise, out = np.empty_like(below), np.empty_like(below)
+        compiled.call(
+            kernels.add_noise, keys, elapsed, np.ones(n, dtype=bool), every, np.arange(4), std,
+            below, noise, out, streams.NORMAL_TABLE, np.zeros(n, dtype=np.uint64),
+        )  # fmt: skip
+        results.append((noise, out))
+    expected = streams.normal(keys, elapsed, 4) * std
+    for noise, out in results:
+        np.testing.assert_array_equal(noise, expected)
+        np.testing.assert_array_equal(out, below + expected)
