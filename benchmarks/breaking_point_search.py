@@ -2,11 +2,16 @@
 
 Every agent × design seed (LQR and LQG, one design each) is searched on three float factors
 (sensor noise std, action noise std, push force) over the lattice of the range at resolution
-range / 100. ``search``: robustlab's engine (:func:`robustlab.search.search_breaking_points`,
-``points_per_round`` levels a round), each round's probes of every policy evaluated side by side
-in one batched env (:func:`robustlab.study.evaluate.evaluate_groups`) as ``[[searches]]`` tasks
-do. ``grid``: all 101 levels of the lattice, evaluated
-as the runner evaluates a sweep (levels side by side, ``max_batch`` slots at a time), its
+range / 100. ``search``: robustlab's engine as ``robustlab run`` runs ``[[searches]]`` in one
+task (this benchmark runs in one process, as a run on one worker): the three searches in
+lockstep (:func:`robustlab.search.search_in_lockstep`, ``points_per_round`` levels a round),
+round ``r`` of all of them one evaluation, split by
+:func:`robustlab.study.searches.lockstep_batches` into batched envs where every policy drives
+its own slots (:func:`robustlab.study.evaluate.evaluate_groups`): sensor noise and push share
+one env (each probe with the other's layer at its nominal), action noise runs apart (its layer
+rewrites the action, so it is not padded). ``grid``: all 101 levels of the lattice, evaluated
+as the runner evaluates a sweep (one task per policy and sweep, its levels side by side,
+``max_batch`` slots at a time; the runner batches no levels across sweeps or policies), its
 brackets read by the same bracket function. Both run in this process, timed alternately; the
 brackets must agree (``same_brackets``) for the row to count. Rates are brackets per minute;
 the ratio is the grid's wall time over the search's. Results are not written to disk by either.
@@ -22,10 +27,11 @@ import pandas as pd
 
 import robustlab  # noqa: F401
 from benchmarks.harness import compare, emit, machine_info, result
-from robustlab.search import bracket_sides, search_breaking_points
+from robustlab.search import bracket_sides, search_in_lockstep, search_rounds
 from robustlab.search.bisection import SPLITS
 from robustlab.study.environments import make_envs
 from robustlab.study.evaluate import DEFAULT_MAX_BATCH, evaluate_groups, evaluate_levels
+from robustlab.study.searches import lockstep_batches, padding_layer
 from robustlab.study.spec import EnvSpec
 
 ENV = EnvSpec(id="robustlab/ContinuousCartPole-v1")
@@ -62,17 +68,31 @@ def success_rates(policy, search: str, indices, episodes: int) -> list[float]:
     return rates
 
 
-def group_success_rates(policies: dict, search: str, wanted, episodes: int) -> list[float]:
-    """Each ``(agent, level)``'s success rate, every agent's levels side by side in batched
-    envs of at most ``DEFAULT_MAX_BATCH`` slots (as a search round's cells are grouped)."""
+def group_success_rates(groups: list, episodes: int) -> list[float]:
+    """Each ``(policy, stack)``'s success rate, side by side in batched envs of at most
+    ``DEFAULT_MAX_BATCH`` slots (as ``evaluate_policy_cells`` runs a batch of a round)."""
     per_batch = max(1, DEFAULT_MAX_BATCH // episodes)
-    wanted = list(wanted)
     rates: list[float] = []
-    for start in range(0, len(wanted), per_batch):
-        chunk = wanted[start : start + per_batch]
-        groups = [(policies[_agent(key)], _stack(search, i)) for key, i in chunk]
-        rows = evaluate_groups(groups, partial(make_envs, ENV), episodes, SEED)
+    for start in range(0, len(groups), per_batch):
+        rows = evaluate_groups(
+            groups[start : start + per_batch], partial(make_envs, ENV), episodes, SEED
+        )
         rates += [float(r["success"].mean()) for r in rows]
+    return rates
+
+
+def round_success_rates(policies: dict, wanted, episodes: int) -> list[float]:
+    """Each ``(search, agent, level)`` point's success rate: one lockstep round of every
+    search, split into batches as the runner splits it (:func:`lockstep_batches`)."""
+    wanted = list(wanted)
+    neutral = {search: padding_layer(*_stack(search, 0)[0]) for search in FACTORS}
+    probes = [(search, _stack(search, i)) for search, _, i in wanted]
+    rates = [0.0] * len(wanted)
+    for indices, stacks in lockstep_batches(probes, neutral):
+        agents = [_agent(wanted[i][1]) for i in indices]
+        groups = [(policies[a], stack) for a, stack in zip(agents, stacks, strict=True)]
+        for i, rate in zip(indices, group_success_rates(groups, episodes), strict=True):
+            rates[i] = rate
     return rates
 
 
@@ -84,25 +104,35 @@ def _agent(key) -> str:
 def search_brackets(
     policies: dict, searches, episodes: int, points: int, split: str = "even"
 ) -> dict:
-    """``{(agent, search): (holds, breaks, status, probes)}`` by the search engine, all agents
-    of one search searched together."""
+    """``{(agent, search): (holds, breaks, status, probes, rounds)}`` by the search engine, all
+    agents and searches in lockstep (one task, as the runner runs them on one worker)."""
+    rounds = {
+        search: search_rounds(
+            list(policies),
+            low=0,
+            high=STEPS,
+            nominal=0,
+            threshold=THRESHOLD,
+            integer=True,
+            resolution=1,
+            points_per_round=points,
+            key_names=["agent"],
+            split=split,
+        )
+        for search in searches
+    }
+    found = search_in_lockstep(
+        rounds, lambda wanted: round_success_rates(policies, wanted, episodes)
+    )
     out = {}
     for search in searches:
-
-        def evaluate(wanted, search=search):
-            return group_success_rates(policies, search, wanted, episodes)
-
-        found = search_breaking_points(
-            list(policies), evaluate, low=0, high=STEPS, nominal=0, threshold=THRESHOLD,
-            integer=True, resolution=1, points_per_round=points, key_names=["agent"],
-            split=split,
-        )  # fmt: skip
-        for row in found.itertuples():
+        for row in found[search].itertuples():
             out[row.agent, search] = (
                 _level(row.holds),
                 _level(row.breaks),
                 row.status,
                 int(row.n_probes),
+                int(row.rounds),
             )
     return out
 
@@ -187,9 +217,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         grid_s=round(60 * len(found["grid"]) / base, 2),
         same_brackets=same,
         brackets=[
-            {"agent": a, "search": s, "holds": h, "breaks": b, "status": st, "probes": n}
-            for (a, s), (h, b, st, n) in found["search"].items()
+            dict(agent=a, search=s, holds=h, breaks=b, status=st, probes=n, rounds=r)
+            for (a, s), (h, b, st, n, r) in found["search"].items()
         ],
+        search_rounds=max(r for *_, r in found["search"].values()),
         grid_levels=STEPS + 1,
         episodes=episodes,
         points_per_round=args.points,

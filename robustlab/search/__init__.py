@@ -11,8 +11,12 @@ from robustlab.search.bisection import (
     Evaluate,
     Key,
     Level,
+    LockstepEvaluate,
+    SearchRounds,
     probe_table,
     search_breaking_points,
+    search_in_lockstep,
+    search_rounds,
 )
 from robustlab.search.brackets import (
     AGGREGATE_COLUMNS,
@@ -40,7 +44,9 @@ __all__ = [
     "Evaluate",
     "Key",
     "Level",
+    "LockstepEvaluate",
     "SearchError",
+    "SearchRounds",
     "aggregate_brackets",
     "bracket_levels",
     "bracket_sides",
@@ -50,4 +56,6 @@ __all__ = [
     "median_interval_order",
     "probe_table",
     "search_breaking_points",
+    "search_in_lockstep",
+    "search_rounds",
 ]

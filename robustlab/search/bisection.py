@@ -12,7 +12,7 @@ same inputs give the same probes and brackets. Brackets are read by
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Hashable, Mapping, Sequence
+from collections.abc import Callable, Generator, Hashable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -32,6 +32,14 @@ Level = int | float
 Evaluate = Callable[[list[tuple[Key, Level]]], Sequence[float]]
 """``evaluate(points) -> values``: the metric (a success rate, a mean return) of each
 ``(key, level)`` point, in order; every point of one round comes in one call."""
+
+SearchRounds = Generator[list[tuple[Key, Level]], Sequence[float], pd.DataFrame]
+"""One search's rounds (:func:`search_rounds`): yields a round's wanted ``(key, level)``
+points, is sent their metric values in order, returns the result frame."""
+
+LockstepEvaluate = Callable[[list[tuple[Hashable, Key, Level]]], Sequence[float]]
+"""``evaluate(points) -> values`` of :func:`search_in_lockstep`: the metric of each
+``(search, key, level)`` point, in order; one call a round for every live search."""
 
 SEARCH_COLUMNS: tuple[str, ...] = (
     "side", "holds", "breaks", "status", "holds_again", "probes", "n_probes", "rounds",
@@ -100,6 +108,39 @@ def search_breaking_points(
     >>> r[["side", "holds", "breaks", "status"]].values.tolist(), calls
     ([['high', 6, 7, 'bracketed']], [3, 1, 1, 1])
     """
+    rounds = search_rounds(
+        keys, low=low, high=high, nominal=nominal, threshold=threshold, integer=integer,
+        resolution=resolution, points_per_round=points_per_round, key_names=key_names,
+        known=known, split=split,
+    )  # fmt: skip
+
+    def tagged(points: list[tuple[Hashable, Key, Level]]) -> Sequence[float]:
+        return evaluate([(key, level) for _, key, level in points])
+
+    return search_in_lockstep({None: rounds}, tagged)[None]
+
+
+def search_rounds(
+    keys: Sequence[Key | Hashable],
+    *,
+    low: float,
+    high: float,
+    nominal: float,
+    threshold: float,
+    integer: bool,
+    resolution: float = 1,
+    points_per_round: int = 1,
+    key_names: Sequence[str] = ("agent", "train_seed"),
+    known: Mapping[tuple[Key | Hashable, Level], float] | None = None,
+    split: str = "even",
+) -> SearchRounds:
+    """The rounds of :func:`search_breaking_points` (same arguments but ``evaluate``) as a
+    generator: it yields each round's wanted ``(key, level)`` points (never an empty round:
+    ``known`` probes are answered from the cache), takes their metric values through
+    ``send``, and returns the result frame (in ``StopIteration.value``). The arguments are
+    checked here, before the first round (:class:`SearchError`); a round's values when sent.
+    Drive it with :func:`search_in_lockstep`.
+    """
     names = list(key_names)
     keyed = _check_keys(keys, names)
     lo, hi, nom, res = _check_range(low, high, nominal, resolution, integer)
@@ -109,9 +150,83 @@ def search_breaking_points(
         raise SearchError("threshold", f"expected a finite number, got {threshold}")
     if split not in SPLITS:
         raise SearchError("split", f"expected one of {', '.join(SPLITS)}, got {split!r}")
-    values: dict[Key, dict[Level, float]] = {key: {} for key in keyed}
     cache = {(_as_key(key, names), level): value for (key, level), value in (known or {}).items()}
+    return _rounds(keyed, names, (lo, hi, nom, res), threshold, integer, points_per_round,
+                   cache, split)  # fmt: skip
 
+
+def search_in_lockstep(
+    searches: Mapping[Hashable, SearchRounds], evaluate: LockstepEvaluate
+) -> dict[Hashable, pd.DataFrame]:
+    """Drive several searches' rounds (:func:`search_rounds`, keyed by a name) together: round
+    ``r`` of every search still open is asked of ONE ``evaluate`` call, its points tagged
+    ``(name, key, level)`` (the searches in ``searches``' order, each its points in order),
+    and the values are sent back to their searches; a search that ends drops out of the later
+    rounds. Each search takes the same probes and gives the same frame as alone (its rounds
+    do not depend on the others'), so one batched env can run a round of many searches.
+
+    Returns ``{name: result frame}`` in ``searches``' order. Raises :class:`SearchError`
+    (``evaluate``) where a call returns a wrong number of values or one that is not finite.
+
+    >>> rounds = {
+    ...     name: search_rounds(["lqr"], low=0, high=20, nominal=0, threshold=0.5,
+    ...                         integer=True, key_names=["agent"])
+    ...     for name in ("noise", "push")
+    ... }
+    >>> calls = []
+    >>> def evaluate(points):
+    ...     calls.append(len(points))
+    ...     return [1.0 if name == "push" or level <= 6 else 0.0 for name, _, level in points]
+    >>> found = search_in_lockstep(rounds, evaluate)
+    >>> [found[n].status.iloc[0] for n in found], calls  # push holds everywhere: one round
+    (['bracketed', 'holds_everywhere'], [6, 1, 1, 1])
+    """
+    results: dict[Hashable, pd.DataFrame] = {}
+    asked: dict[Hashable, list[tuple[Key, Level]]] = {}
+    for name, rounds in searches.items():
+        _advance(name, rounds, None, asked, results)
+    while asked:
+        points = [(name, key, level) for name, wanted in asked.items() for key, level in wanted]
+        got = list(evaluate(points))
+        if len(got) != len(points):
+            raise SearchError(
+                "evaluate",
+                f"expected {len(points)} metric values, one per point of the round, got {len(got)}",
+            )
+        sent, asked, start = asked, {}, 0
+        for name, wanted in sent.items():
+            values, start = got[start : start + len(wanted)], start + len(wanted)
+            _advance(name, searches[name], values, asked, results)
+    return {name: results[name] for name in searches}
+
+
+def _advance(
+    name: Hashable,
+    rounds: SearchRounds,
+    values: Sequence[float] | None,
+    asked: dict[Hashable, list[tuple[Key, Level]]],
+    results: dict[Hashable, pd.DataFrame],
+) -> None:
+    """Send ``values`` (None: start it) to one search; file its next round or its result."""
+    try:
+        asked[name] = next(rounds) if values is None else rounds.send(values)
+    except StopIteration as stop:
+        results[name] = stop.value
+
+
+def _rounds(
+    keyed: list[Key],
+    names: list[str],
+    bounds: tuple[Level, Level, Level, Level],
+    threshold: float,
+    integer: bool,
+    points_per_round: int,
+    cache: dict[tuple[Key, Level], float],
+    split: str,
+) -> SearchRounds:
+    """The round loop of :func:`search_rounds` (its arguments checked)."""
+    lo, hi, nom, res = bounds
+    values: dict[Key, dict[Level, float]] = {key: {} for key in keyed}
     sides = [s for s in SIDES if (lo < nom if s == "low" else nom < hi)]
     end = {"low": lo, "high": hi}
     open_sides = {(key, side) for key in keyed for side in sides}
@@ -154,7 +269,8 @@ def search_breaking_points(
             values[key][level] = float(cache[key, level])
             del wanted[key, level]
         if wanted:
-            _record(evaluate, list(wanted), values)
+            points = list(wanted)
+            _record(points, (yield points), values)
 
     rows = []
     for key in keyed:
@@ -207,9 +323,9 @@ def probe_table(
 
 
 def _record(
-    evaluate: Evaluate, points: list[tuple[Key, Level]], values: dict[Key, dict[Level, float]]
+    points: list[tuple[Key, Level]], got: Sequence[float], values: dict[Key, dict[Level, float]]
 ) -> None:
-    got = list(evaluate(points))
+    got = list(got)
     if len(got) != len(points):
         raise SearchError(
             "evaluate",

@@ -578,15 +578,18 @@ class StudyRun:
     @_memory_faults
     def search(self) -> None:
         """Run every ``[[searches]]`` on every policy (agent × design seed) and write
-        ``searches.parquet``; finished probes are kept and not evaluated again. One task per
-        search (and env) runs a round's probes of all policies side by side."""
+        ``searches.parquet``; finished probes are kept and not evaluated again. Per env, the
+        searches in as many tasks as the executor has workers, each running its searches in
+        lockstep: a round's probes of all of them and all policies side by side."""
         from robustlab.study.searches import run_search_task, search_frame, search_tasks
 
         policies = [self._policy(cell) for cell in self.plan.train]
-        tasks = search_tasks(self.spec, policies, str(self.run_dir))
+        workers = getattr(self.executor, "workers", 1)
+        tasks = search_tasks(self.spec, policies, str(self.run_dir), groups=max(1, int(workers)))
         self._run_policy_tasks(
-            "search", tasks, run_search_task, lambda t: t.search, search_frame, store.SEARCHES
-        )
+            "search", tasks, run_search_task, lambda t: "+".join(t.searches), search_frame,
+            store.SEARCHES,
+        )  # fmt: skip
 
     @_memory_faults
     def worst_case(self) -> None:

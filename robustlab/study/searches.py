@@ -2,11 +2,15 @@
 
 Each search brackets one factor's breaking point with :func:`robustlab.search.
 search_breaking_points` (a crossed search: once per combination of its held factors' levels).
-A task searches every policy that acts in one env: every probe of a round, of all agents and
-seeds, runs side by side in one batched env, each policy driving its own slots
-(``evaluate_groups``, common random numbers), and is written as an atomic, checksummed cell of
-kind ``"search"``, so a rerun passes the finished probes as ``known`` and evaluates only what
-is missing. The executor runs the searches side by side.
+A task searches every policy that acts in one env, on one or more searches run in lockstep
+(:func:`robustlab.search.search_in_lockstep`): round ``r`` of all of them, every probe of all
+agents and seeds, is one evaluation, run side by side in batched envs, each policy driving its
+own slots (``evaluate_groups``, common random numbers). Searches whose layer can be padded
+into the others' stacks at its nominal level (:func:`padding_layer`) share one env; the rows
+are those of each probe alone. Each probe is written as an atomic, checksummed cell of kind
+``"search"``, so a rerun passes the finished probes as ``known`` and evaluates only what is
+missing. The executor runs the tasks side by side (:func:`search_tasks` groups the searches
+into as many tasks as it has workers).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import pandas as pd
@@ -377,6 +382,14 @@ class SearchPlan:
         values = [level if e.range is not None else next(held) for e in self.spec.space]
         return crossed_stack(self.spec.space, tuple(values))
 
+    @property
+    def neutral(self) -> tuple[str, dict[str, Any]] | None:
+        """The search's layer at its nominal level where other searches' probes may carry it
+        beside theirs (:func:`padding_layer`); None for a crossed search or where it may not."""
+        if self.spec.space:
+            return None
+        return padding_layer(self.spec.perturbation, self.perturbations(self.nominal)[0][1])
+
     def cell(self, agent: str, seed: int, level: float, fixed: Fixed = ()) -> EvalCell:
         """The probe at ``level`` (and ``fixed``) as an eval cell of kind ``"search"``; its
         factors: the searched one, then the fixed ones."""
@@ -400,6 +413,73 @@ def searched_entry(search: SearchSpec) -> Any:
     if not search.space:
         return search
     return next(e for e in search.space if e.range is not None)
+
+
+def padding_layer(perturbation: str, arguments: dict[str, Any]) -> tuple[str, dict] | None:
+    """``(perturbation, arguments)`` as a layer that other searches' probes may carry beside
+    their own, so that probes of several searches share one batched env: where it is the
+    identity and its kernel leaves the action alone, else None.
+
+    Such a layer at a neutral slot returns its input exactly (0 noise, 0 delay, 0 force), so
+    the probe's rows are bit for bit those of its own stack. A layer that rewrites the action
+    (action noise, delay, saturation) casts it to the action space's dtype even where it is
+    neutral, which moves a float64 policy's actions (LQR, LQG) in the last bits: it is not
+    padded, and its search's probes run apart.
+    """
+    from robustlab.wrappers import PERTURBATIONS, validate_arguments
+    from robustlab.wrappers.kernel import Kernel
+
+    entry = PERTURBATIONS[perturbation]
+    if entry.kernel.action is not Kernel.action:
+        return None
+    if not validate_arguments(perturbation, dict(arguments)).is_identity():
+        return None
+    return perturbation, dict(arguments)
+
+
+Probe = tuple[str, Perturbations]
+"""One probe of a lockstep round: its search's name and its perturbation stack."""
+
+
+def lockstep_batches(
+    probes: list[Probe], neutral: dict[str, tuple[str, dict] | None]
+) -> list[tuple[list[int], list[Perturbations]]]:
+    """Split one round's probes (of several searches) into batches that each share one env:
+    ``(indices into probes, the stacks to run)`` each.
+
+    The probes of the searches with a ``neutral`` layer (:func:`padding_layer`; ``None``: it
+    has none; the first search of each perturbation) run together where there are two such
+    searches or more in the round and their padded stacks share an env (``can_share_env``):
+    each probe's one layer, in the order the searches come, with every other such search's
+    neutral layer in its place. Every other search's probes run as a batch of their own, in the
+    order the searches come.
+    """
+    from robustlab.wrappers import can_share_env
+
+    by_search: dict[str, list[int]] = {}
+    for i, (name, _) in enumerate(probes):
+        by_search.setdefault(name, []).append(i)
+    first: dict[str, str] = {}  # perturbation -> the search whose neutral layer stands for it
+    for name in by_search:
+        layer = neutral.get(name)
+        if layer is not None:
+            first.setdefault(layer[0], name)
+    out: list[tuple[list[int], list[Perturbations]]] = []
+    if len(first) > 1:
+        layers = [neutral[name] for name in first.values()]
+        indices = [i for name in first.values() for i in by_search[name]]
+        stacks = [_padded(probes[i][1], layers) for i in indices]  # type: ignore[arg-type]
+        if can_share_env(stacks):
+            out.append((indices, stacks))
+            by_search = {n: v for n, v in by_search.items() if n not in first.values()}
+    out += [(indices, [probes[i][1] for i in indices]) for indices in by_search.values()]
+    return out
+
+
+def _padded(stack: Perturbations, layers: list[tuple[str, dict]]) -> Perturbations:
+    """A one-layer ``stack`` in its place among the neutral ``layers`` (one a perturbation)."""
+    (own, arguments), *_ = stack
+    return [(p, arguments if p == own else args) for p, args in layers]
 
 
 def fixed_json(fixed: Fixed) -> str:
@@ -493,36 +573,61 @@ def search_keys(spec: StudySpec) -> list[tuple[str, int]]:
 
 @dataclass(frozen=True)
 class SearchTask:
-    """Run one search on every policy of ``policies`` (agent, design seed, model folder), all
-    of a round's probes side by side."""
+    """Run ``searches`` in lockstep on every policy of ``policies`` (agent, design seed, model
+    folder): a round's probes of all of them side by side."""
 
     spec: StudySpec
-    search: str
+    searches: tuple[str, ...]
     policies: tuple[tuple[str, int, str], ...]
     run_dir: str
 
     @property
     def label(self) -> str:
-        """The task's name in failure records: ``<search>`` over its policies."""
+        """The task's name in failure records: ``<search> + <search>`` over its policies."""
         names = ", ".join(f"{a} seed {s}" for a, s, _ in self.policies)
-        return f"{self.search} ({names})"
+        return f"{' + '.join(self.searches)} ({names})"
 
 
 def search_tasks(
-    spec: StudySpec, policies: list[tuple[str, int, str]], run_dir: str
+    spec: StudySpec, policies: list[tuple[str, int, str]], run_dir: str, groups: int = 1
 ) -> list[SearchTask]:
-    """One task per search and environment: every policy (agent, design seed, model folder)
-    acting in one env is searched together, so each round's probes of all of them run side by
-    side in one batched env (``[eval] max_batch`` slots at a time)."""
+    """Tasks that search every policy (agent, design seed, model folder) acting in one env
+    together, so each round's probes of all of them run side by side in batched envs
+    (``[eval] max_batch`` slots at a time): per env, the searches in at most ``groups`` tasks
+    (the executor's workers), each run in lockstep, balanced by :func:`probe_bound` (see
+    :func:`group_searches`). With ``groups`` at least the number of searches, one task per
+    search and env."""
     by_env: dict[str, list[tuple[str, int, str]]] = {}
     for policy in policies:
         env = spec.env_of(spec.agent(policy[0])).model_dump_json()
         by_env.setdefault(env, []).append(policy)
+    weights = {p.name: probe_bound(p) * len(p.combos) for p in plan_searches(spec)}
     return [
-        SearchTask(spec, str(search.name), tuple(group), run_dir)
-        for search in spec.searches
+        SearchTask(spec, names, tuple(group), run_dir)
+        for names in group_searches(weights, groups)
         for group in by_env.values()
     ]
+
+
+def group_searches(weights: dict[str, int], groups: int) -> list[tuple[str, ...]]:
+    """Split searches (``{name: weight}``, in order) into at most ``groups`` groups of about
+    equal total weight: heaviest first, each to the lightest group so far (the first on a tie).
+    Each group keeps the searches' order; the groups come in the order of their first search.
+
+    >>> group_searches({"noise": 40, "delay": 10, "push": 30}, 2)
+    [('noise',), ('delay', 'push')]
+    """
+    if isinstance(groups, bool) or not isinstance(groups, int) or groups < 1:
+        raise ValueError(f"groups: expected an integer >= 1, got {groups!r}")
+    order = {name: i for i, name in enumerate(weights)}
+    parts: list[list[str]] = [[] for _ in range(min(groups, len(weights)))]
+    loads = [0] * len(parts)
+    for name in sorted(weights, key=lambda n: (-weights[n], order[n])):
+        lightest = loads.index(min(loads))
+        parts[lightest].append(name)
+        loads[lightest] += weights[name]
+    ordered = [tuple(sorted(part, key=order.__getitem__)) for part in parts if part]
+    return sorted(ordered, key=lambda part: order[part[0]])
 
 
 def _metric(rows: pd.DataFrame, metric: str) -> float:
@@ -564,44 +669,39 @@ def finished_probes(task: SearchTask, plan: SearchPlan) -> dict[tuple, float]:
 
 
 def run_search_task(task: SearchTask) -> list[dict[str, Any]]:
-    """Search every policy of the task; returns the result rows (one per policy, combination
-    and side, as in ``searches.parquet``).
+    """Search every policy of the task on each of its searches, in lockstep; returns the
+    result rows (one per search, policy, combination and side, as in ``searches.parquet``).
 
-    Each round's probes of all the task's policies (and a crossed search's combinations) are
-    evaluated side by side in one batched env, ``[eval] max_batch`` slots at a time
-    (:func:`~robustlab.study.tasks.evaluate_policy_cells`), and written as cells before the
-    next round starts, so a kill loses at most one round.
+    Each round's probes of all the task's searches, policies (and a crossed search's
+    combinations) are one evaluation (:func:`~robustlab.search.search_in_lockstep`), run side
+    by side in batched envs (:func:`lockstep_batches`; each batch ``[eval] max_batch`` slots at a
+    time, :func:`~robustlab.study.tasks.evaluate_policy_cells`), and written as cells before the
+    next round starts, so a kill loses at most one round. The rows are the same whatever
+    searches share the task.
     """
     from robustlab.agents import load_policy
-    from robustlab.paths import path_inside
-    from robustlab.search import search_breaking_points
-    from robustlab.study.tasks import CellsOutOfMemory, evaluate_policy_cells, limit_threads
+    from robustlab.search import search_in_lockstep
+    from robustlab.study.tasks import limit_threads
 
     limit_threads()
-    plan = next(p for p in plan_searches(task.spec) if p.name == task.search)
-    search, searched = plan.spec, plan.searched
+    by_name = {plan.name: plan for plan in plan_searches(task.spec)}
+    plans = {name: by_name[name] for name in task.searches}
     policies = {(agent, seed): load_policy(folder) for agent, seed, folder in task.policies}
-    cells_dir = str(path_inside(task.run_dir, "cells"))
+    rounds = {name: _search_rounds(task, plan, policies) for name, plan in plans.items()}
+    found = search_in_lockstep(rounds, partial(_evaluate_round, task, plans, policies))
+    return [row for name, plan in plans.items() for row in _result_rows(task, plan, found[name])]
 
-    def evaluate(points: list[tuple[tuple, float]]) -> list[float]:
-        entries = [
-            (policies[agent, seed], plan.cell(agent, seed, level, plan.combos[c]))
-            for (agent, seed, c), level in points
-        ]
-        _, failed = evaluate_policy_cells(task.spec, entries, cells_dir)
-        if failed:
-            raise CellsOutOfMemory(failed)
-        values = []
-        for _, cell in entries:
-            rows = pd.read_parquet(path_inside(cells_dir, f"{cell.cell_id}.parquet"))
-            values.append(_metric(rows, search.metric))
-        return values
 
-    low, high = searched.range
+def _search_rounds(task: SearchTask, plan: SearchPlan, policies: dict) -> Any:
+    """One search's rounds over the task's policies and combinations, its finished probes
+    known."""
+    from robustlab.search import search_rounds
+
+    search = plan.spec
+    low, high = plan.searched.range
     keys = [(agent, seed, c) for agent, seed in policies for c in range(len(plan.combos))]
-    result = search_breaking_points(
+    return search_rounds(
         keys,
-        evaluate,
         low=low,
         high=high,
         nominal=plan.nominal,
@@ -613,6 +713,46 @@ def run_search_task(task: SearchTask) -> list[dict[str, Any]]:
         split=search.split,
         known=finished_probes(task, plan),
     )
+
+
+def _evaluate_round(
+    task: SearchTask, plans: dict[str, SearchPlan], policies: dict, points: list[tuple]
+) -> list[float]:
+    """The metric of each ``(search, (agent, seed, combination), level)`` probe of a round:
+    its cell evaluated and written (the round's batches one after another), then read."""
+    from dataclasses import replace
+
+    from robustlab.paths import path_inside
+    from robustlab.study.tasks import CellsOutOfMemory, evaluate_policy_cells
+
+    cells_dir = str(path_inside(task.run_dir, "cells"))
+    entries = [
+        (policies[agent, seed], plans[name].cell(agent, seed, level, plans[name].combos[c]))
+        for name, (agent, seed, c), level in points
+    ]
+    neutral = {name: plan.neutral for name, plan in plans.items()}
+    probes = [
+        (name, cell.perturbations) for (name, _, _), (_, cell) in zip(points, entries, strict=True)
+    ]
+    failed: dict[str, str] = {}
+    for indices, stacks in lockstep_batches(probes, neutral):
+        batch = [
+            (entries[i][0], replace(entries[i][1], perturbations=stack))  # ids: the probe's
+            for i, stack in zip(indices, stacks, strict=True)
+        ]
+        failed.update(evaluate_policy_cells(task.spec, batch, cells_dir)[1])
+    if failed:
+        raise CellsOutOfMemory(failed)
+    values = []
+    for (name, _, _), (_, cell) in zip(points, entries, strict=True):
+        rows = pd.read_parquet(path_inside(cells_dir, f"{cell.cell_id}.parquet"))
+        values.append(_metric(rows, plans[name].spec.metric))
+    return values
+
+
+def _result_rows(task: SearchTask, plan: SearchPlan, result: pd.DataFrame) -> list[dict]:
+    """``searches.parquet``'s rows of one search's result frame."""
+    search, searched = plan.spec, plan.searched
     rows = []
     for record in result.to_dict("records"):
         agent = task.spec.agent(record["agent"])

@@ -452,3 +452,100 @@ def test_interpolation_closes_a_graded_bracket_in_fewer_rounds():
 def test_an_unknown_split_is_one_clear_error():
     with pytest.raises(SearchError, match="split: expected one of even, interpolate, got 'x'"):
         search(step(0, 5), low=0, high=10, nominal=0, split="x")
+
+
+# -- several searches in lockstep -------------------------------------------------------------
+
+LOCKSTEP = {
+    "delay": (step(-3, 6), dict(low=-10, high=20, nominal=0, points_per_round=2)),
+    "noise": (
+        lambda key, level: 1.0 - level / (1.0 + key[1]),
+        dict(low=0.0, high=1.0, nominal=0.0, integer=False, resolution=0.01, split="interpolate"),
+    ),
+    "push": (step(0, 99), dict(low=0, high=40, nominal=0)),  # holds everywhere: one round
+}
+"""Search name -> (its metric, its options): integer and float, both sides and one, even and
+interpolated splits, a search that ends after its first round."""
+
+
+def _lockstep_rounds(keys, known=None):
+    from robustlab.search import search_rounds
+
+    return {
+        name: search_rounds(
+            keys, **(dict(threshold=0.5, integer=True) | options), known=(known or {}).get(name)
+        )
+        for name, (_, options) in LOCKSTEP.items()
+    }
+
+
+class LockstepRecorder:
+    """A lockstep ``evaluate`` over :data:`LOCKSTEP`'s metrics; keeps every call's points."""
+
+    def __init__(self):
+        self.calls: list[list] = []
+
+    def __call__(self, points):
+        self.calls.append(list(points))
+        return [LOCKSTEP[name][0](key, level) for name, key, level in points]
+
+
+def test_searches_in_lockstep_give_each_search_its_own_result_in_one_call_a_round():
+    from robustlab.search import search_in_lockstep
+
+    keys = [("a", 0), ("b", 1)]
+    evaluate = LockstepRecorder()
+    found = search_in_lockstep(_lockstep_rounds(keys), evaluate)
+    assert list(found) == list(LOCKSTEP)
+    alone = {}
+    for name, (metric, options) in LOCKSTEP.items():
+        alone[name] = search(metric, keys=keys, **options)
+        pd.testing.assert_frame_equal(found[name], alone[name][0])
+    # round r of every search still open, in one call: the union of their own round r
+    rounds = max(len(recorder.calls) for _, recorder in alone.values())
+    assert len(evaluate.calls) == rounds
+    for r, call in enumerate(evaluate.calls):
+        expected = [
+            (name, key, level)
+            for name, (_, recorder) in alone.items()
+            if r < len(recorder.calls)
+            for key, level in recorder.calls[r]
+        ]
+        assert call == expected
+    assert len(alone["push"][1].calls) == 1 < rounds, "a finished search drops out"
+
+
+def test_a_resumed_lockstep_asks_each_search_only_for_its_missing_probes():
+    from robustlab.search import search_in_lockstep
+
+    keys = [("a", 0)]
+    whole = LockstepRecorder()
+    reference = search_in_lockstep(_lockstep_rounds(keys), whole)
+    # the cells written before a kill in round 3: rounds 1 and 2 of every search
+    known: dict = {}
+    for call in whole.calls[:2]:
+        for name, key, level in call:
+            known.setdefault(name, {})[key, level] = LOCKSTEP[name][0](key, level)
+    resumed = LockstepRecorder()
+    found = search_in_lockstep(_lockstep_rounds(keys, known), resumed)
+    for name in LOCKSTEP:
+        pd.testing.assert_frame_equal(found[name], reference[name])
+    assert resumed.calls == whole.calls[2:]
+
+
+def test_lockstep_checks_the_values_of_each_call():
+    from robustlab.search import search_in_lockstep
+
+    with pytest.raises(
+        SearchError, match=r"evaluate: expected 13 metric values, one per point of the round, got 1"
+    ):
+        search_in_lockstep(_lockstep_rounds([("a", 0)]), lambda points: [1.0])
+    with pytest.raises(SearchError, match=r"evaluate: expected finite metric values, got nan"):
+        search_in_lockstep(_lockstep_rounds([("a", 0)]), lambda points: [math.nan] * len(points))
+
+
+def test_search_rounds_checks_its_arguments_before_the_first_round():
+    from robustlab.search import search_rounds
+
+    with pytest.raises(SearchError, match=r"range: expected \[low, high\] with low < high"):
+        search_rounds([("a", 0)], low=5, high=5, nominal=5, threshold=0.5, integer=True)

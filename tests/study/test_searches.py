@@ -307,3 +307,161 @@ def test_a_malformed_crossed_search_is_one_clear_error_and_leaves_no_run_folder(
     err = capsys.readouterr().err
     assert err.startswith(f"robustlab: error: {path}: {field}") and err.count("\n") == 1
     assert not runs.exists()
+
+
+# -- searches in lockstep ---------------------------------------------------------------------
+
+LOCKSTEP = textwrap.dedent(
+    """
+    name = "lockstep"
+    seeds = [0]
+
+    [[agents]]
+    name = "lqr"
+    algo = "lqr"
+
+    [[agents]]
+    name = "lqg"
+    algo = "lqg"
+
+    [eval]
+    episodes = 6
+
+    [[searches]]
+    name = "noise"
+    perturbation = "sensor_noise"
+    factor = "std"
+    range = [0.0, 0.5]
+    threshold = 0.5
+    resolution = 0.01
+    points_per_round = 2
+
+    [[searches]]
+    name = "push"
+    perturbation = "push"
+    factor = "force"
+    arguments = { rate = 2.0 }
+    range = [0.0, 200.0]
+    threshold = 0.5
+    resolution = 5.0
+
+    [[searches]]
+    name = "kick"
+    perturbation = "action_noise"
+    factor = "std"
+    range = [0.0, 20.0]
+    threshold = 0.5
+    resolution = 0.5
+    split = "interpolate"
+    """
+)
+"""Two searches whose layers pad each other's stacks (sensor noise, push) and one that runs
+apart (action noise rewrites the action), of different lengths in rounds."""
+
+
+def test_searches_in_one_task_give_the_rows_and_cells_of_each_search_alone(tmp_path):
+    from robustlab.study.searches import run_search_task, search_frame, search_tasks
+
+    path = tmp_path / "lockstep.toml"
+    path.write_text(LOCKSTEP)
+    spec = parse_study(tomllib.loads(LOCKSTEP))
+    run_dir = run_study(path, runs_root=tmp_path / "runs", reports_root=None, workers=1,
+                        quiet=True)  # fmt: skip
+    models = run_dir / "models"
+    policies = [(a, 0, str(models / a / "seed_0")) for a in ("lqr", "lqg")]
+    grouped = search_tasks(spec, policies, str(run_dir), groups=1)
+    assert [t.searches for t in grouped] == [("noise", "push", "kick")], "one run: one task"
+    assert len(search_tasks(spec, policies, "x", groups=2)) == 2, "two workers: two tasks"
+    alone_dir = tmp_path / "alone"
+    (alone_dir / "cells").mkdir(parents=True)
+    alone = search_tasks(spec, policies, str(alone_dir), groups=3)
+    assert [t.searches for t in alone] == [("noise",), ("push",), ("kick",)]
+    rows = [row for task in alone for row in run_search_task(task)]
+    pd.testing.assert_frame_equal(search_frame(rows), _searches(run_dir))
+    written = sorted(p.name for p in (alone_dir / "cells").glob("*__probe*.parquet"))
+    assert written == sorted(p.name for p in (run_dir / "cells").glob("*__probe*.parquet"))
+    for name in written:
+        pd.testing.assert_frame_equal(
+            pd.read_parquet(alone_dir / "cells" / name), pd.read_parquet(run_dir / "cells" / name)
+        )
+    found = _searches(run_dir)
+    assert set(found.status) == {"bracketed"}, "every search closes, in its own rounds"
+    assert found.groupby("search").rounds.max().nunique() > 1, "searches of different lengths"
+
+
+def test_a_round_of_several_searches_shares_an_env_where_layers_pad():
+    from robustlab.study.searches import lockstep_batches, padding_layer
+
+    noise, push = ("sensor_noise", {"std": 0.0}), ("push", {"force": 0.0, "rate": 2.0})
+    assert padding_layer(*noise) == noise and padding_layer(*push) == push
+    assert padding_layer("action_noise", {"std": 0.0}) is None, "it rewrites the action"
+    assert padding_layer("sensor_noise", {"std": 0.1}) is None, "not the identity"
+    neutral = {"noise": noise, "push": push, "kick": None}
+    probes = [
+        ("noise", [("sensor_noise", {"std": 0.2})]),
+        ("kick", [("action_noise", {"std": 3.0})]),
+        ("push", [("push", {"force": 50.0, "rate": 2.0})]),
+        ("noise", [("sensor_noise", {"std": 0.3})]),
+    ]
+    assert lockstep_batches(probes, neutral) == [
+        (
+            [0, 3, 2],
+            [
+                [("sensor_noise", {"std": 0.2}), push],
+                [("sensor_noise", {"std": 0.3}), push],
+                [noise, ("push", {"force": 50.0, "rate": 2.0})],
+            ],
+        ),
+        ([1], [[("action_noise", {"std": 3.0})]]),
+    ]
+    # one padded search in the round: nothing to share, its probes as they are
+    assert lockstep_batches(probes[:2], neutral) == [
+        ([0], [[("sensor_noise", {"std": 0.2})]]),
+        ([1], [[("action_noise", {"std": 3.0})]]),
+    ]
+
+
+def _relative_pole_mass(value: float) -> dict:
+    return {"parameters": {"pole_mass": {"schedule": "constant", "value": value,
+                                         "relative": True}}}  # fmt: skip
+
+
+PADDING = {
+    "sensor_noise": ({"std": 0.0}, {"std": 0.2}),
+    "obs_bias": ({"offset": 0.0}, {"offset": 0.05, "walk_std": 0.01}),
+    "quantize": ({"resolution": 0.0}, {"resolution": 0.05}),
+    "dropout": ({"probability": 0.0}, {"probability": 0.3}),
+    "obs_delay": ({"steps": 0}, {"steps": 3}),
+    "drift": (_relative_pole_mass(1.0), _relative_pole_mass(3.0)),
+    "push": ({"force": 0.0, "rate": 2.0}, {"force": 30.0, "rate": 2.0}),
+    "reward": ({}, {"x": 1.0}),
+}
+"""Perturbation -> (its nominal arguments, a probe's): the layers that pad other searches'
+stacks."""
+
+
+def test_a_probe_padded_with_every_other_searchs_nominal_layer_gives_its_own_rows():
+    from functools import partial
+
+    from robustlab.agents import ALGORITHMS
+    from robustlab.study.environments import make_envs
+    from robustlab.study.evaluate import evaluate_groups
+    from robustlab.study.searches import lockstep_batches, padding_layer
+    from robustlab.study.spec import EnvSpec
+
+    env = EnvSpec(id="robustlab/ContinuousCartPole-v1")
+    policies = []
+    for algo in ("lqr", "lqg"):  # float64 actions; LQG's filter holds per-slot state
+        entry = ALGORITHMS[algo]
+        policies.append(entry.train(entry.make_config({}), None, seed=0, env_id=env.id).policy)
+    neutral = {name: padding_layer(name, nominal) for name, (nominal, _) in PADDING.items()}
+    assert all(layer is not None for layer in neutral.values())
+    probes = [(name, [(name, probe)]) for name, (_, probe) in PADDING.items()]
+    [(indices, stacks)] = lockstep_batches(probes, neutral)  # one env for all of them
+    assert indices == list(range(len(PADDING)))
+    make = partial(make_envs, env)
+    padded = evaluate_groups([(p, s) for s in stacks for p in policies], make, 4, 100)
+    for i, (name, stack) in enumerate(probes):
+        alone = evaluate_groups([(p, stack) for p in policies], make, 4, 100)
+        for j, rows in enumerate(alone):
+            pd.testing.assert_frame_equal(padded[2 * i + j], rows, obj=f"{name} probe")
