@@ -422,15 +422,16 @@ def padding_layer(perturbation: str, arguments: dict[str, Any]) -> tuple[str, di
 
     Such a layer at a neutral slot returns its input exactly (0 noise, 0 delay, 0 force), so
     the probe's rows are bit for bit those of its own stack. A layer that rewrites the action
-    (action noise, delay, saturation) casts it to the action space's dtype even where it is
-    neutral, which moves a float64 policy's actions (LQR, LQG) in the last bits: it is not
-    padded, and its search's probes run apart.
+    pads only where its kernel passes a neutral slot's action down untouched
+    (``neutral_action_untouched``: action noise); the others (action delay, saturation) cast it
+    to the action space's dtype even where neutral, which moves a float64 policy's actions
+    (LQR, LQG) in the last bits, so their searches' probes run apart.
     """
     from robustlab.wrappers import PERTURBATIONS, validate_arguments
     from robustlab.wrappers.kernel import Kernel
 
     entry = PERTURBATIONS[perturbation]
-    if entry.kernel.action is not Kernel.action:
+    if entry.kernel.action is not Kernel.action and not entry.kernel.neutral_action_untouched:
         return None
     if not validate_arguments(perturbation, dict(arguments)).is_identity():
         return None

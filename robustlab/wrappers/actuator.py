@@ -52,8 +52,10 @@ class GaussianActionNoiseKernel(_Actuator):
         std: standard deviation, N on the cart-pole (``std / force_max`` in action units),
             action units elsewhere.
 
-    The noisy command still goes through the env's own clipping (±``force_max``).
-    ``info["action_noise"]`` holds the noise added, in the units of ``std``.
+    The noisy command still goes through the env's own clipping (±``force_max``), in the
+    action space's dtype; a slot at ``std = 0`` passes the agent's action down untouched, so it
+    is the nominal condition bit for bit. ``info["action_noise"]`` holds the noise added, in
+    the units of ``std``.
 
     Example:
         >>> import gymnasium as gym, numpy as np, robustlab
@@ -69,17 +71,25 @@ class GaussianActionNoiseKernel(_Actuator):
     family = "actuator"
     summary = "Gaussian noise on the force (std in N)"
     config_class = GaussianActionNoiseConfig
+    neutral_action_untouched = True
 
     def __init__(self, config: GaussianActionNoiseConfig, view: EnvView):
         super().__init__(config, view)
         # float32, as the draws: what ``z * std`` gives for a Python float ``std``
         self.std = self.per_slot([c.std for c in self.configs], np.float32)[:, None]
+        self.quiet = self.std[:, 0] == 0
+        """Slots at std 0, whose action passes untouched: the nominal condition, bit for bit."""
 
     def action(self, action: np.ndarray, live: BoolArray) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64).reshape(self.num_envs, -1)
         self.noise = streams.normal(self.keys, self.elapsed, action.shape[1])
         self.noise *= self.std
-        return (action + self.noise / self.newtons_per_unit()).astype(self.dtype)
+        noisy = (action + self.noise / self.newtons_per_unit()).astype(self.dtype)
+        if not self.quiet.any():
+            return noisy
+        out = noisy.astype(np.float64)  # the noisy slots' values stay those of ``self.dtype``
+        out[self.quiet] = action[self.quiet]
+        return out
 
     def after_step(self, batch: StepBatch, live: BoolArray) -> None:
         batch.record(self.name, self.noise)

@@ -117,6 +117,9 @@ class Kernel(Generic[ConfigT]):
     needs_params: ClassVar[bool] = False
     transforms_action: ClassVar[bool] = False
     """The action passed down differs from the agent's."""
+    neutral_action_untouched: ClassVar[bool] = False
+    """A kernel that rewrites the action passes it down exactly (dtype too) at a slot whose
+    arguments are the identity, so the slot is the nominal condition bit for bit."""
 
     def __init__(self, config: ConfigT | Sequence[ConfigT], view: EnvView):
         self.configs: tuple[ConfigT, ...] = (

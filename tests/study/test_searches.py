@@ -394,12 +394,13 @@ def test_a_round_of_several_searches_shares_an_env_where_layers_pad():
 
     noise, push = ("sensor_noise", {"std": 0.0}), ("push", {"force": 0.0, "rate": 2.0})
     assert padding_layer(*noise) == noise and padding_layer(*push) == push
-    assert padding_layer("action_noise", {"std": 0.0}) is None, "it rewrites the action"
+    assert padding_layer("action_noise", {"std": 0.0}) == ("action_noise", {"std": 0.0})
+    assert padding_layer("action_delay", {"steps": 0}) is None, "it casts the action"
     assert padding_layer("sensor_noise", {"std": 0.1}) is None, "not the identity"
     neutral = {"noise": noise, "push": push, "kick": None}
     probes = [
         ("noise", [("sensor_noise", {"std": 0.2})]),
-        ("kick", [("action_noise", {"std": 3.0})]),
+        ("kick", [("action_delay", {"steps": 3})]),
         ("push", [("push", {"force": 50.0, "rate": 2.0})]),
         ("noise", [("sensor_noise", {"std": 0.3})]),
     ]
@@ -412,12 +413,12 @@ def test_a_round_of_several_searches_shares_an_env_where_layers_pad():
                 [noise, ("push", {"force": 50.0, "rate": 2.0})],
             ],
         ),
-        ([1], [[("action_noise", {"std": 3.0})]]),
+        ([1], [[("action_delay", {"steps": 3})]]),
     ]
     # one padded search in the round: nothing to share, its probes as they are
     assert lockstep_batches(probes[:2], neutral) == [
         ([0], [[("sensor_noise", {"std": 0.2})]]),
-        ([1], [[("action_noise", {"std": 3.0})]]),
+        ([1], [[("action_delay", {"steps": 3})]]),
     ]
 
 
@@ -435,6 +436,7 @@ PADDING = {
     "drift": (_relative_pole_mass(1.0), _relative_pole_mass(3.0)),
     "push": ({"force": 0.0, "rate": 2.0}, {"force": 30.0, "rate": 2.0}),
     "reward": ({}, {"x": 1.0}),
+    "action_noise": ({"std": 0.0}, {"std": 2.0}),
 }
 """Perturbation -> (its nominal arguments, a probe's): the layers that pad other searches'
 stacks."""

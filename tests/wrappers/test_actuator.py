@@ -95,3 +95,26 @@ def test_bad_arguments(name, args, message):
 def test_discrete_actions_are_refused():
     with pytest.raises(PerturbationError, match="action_noise: needs a 1-D Box action space"):
         single([("action_noise", {"std": 1.0})], env_id="robustlab/CartPole-v1")
+
+
+def test_action_noise_at_std_zero_is_the_nominal_condition_bit_for_bit():
+    # LQR's actions are float64; a neutral slot passes them down untouched (not cast to the
+    # space's float32), beside a noisy slot in the same batch.
+    from functools import partial
+
+    import pandas as pd
+
+    from robustlab.agents import ALGORITHMS
+    from robustlab.study.environments import make_envs
+    from robustlab.study.evaluate import evaluate_groups
+    from robustlab.study.spec import EnvSpec
+
+    env = EnvSpec(id="robustlab/ContinuousCartPole-v1")
+    lqr = ALGORITHMS["lqr"]
+    policy = lqr.train(lqr.make_config({}), None, seed=0, env_id=env.id).policy
+    make = partial(make_envs, env)
+    stacks = [[("action_noise", {"std": 0.0})], [("action_noise", {"std": 3.0})]]
+    quiet, noisy = evaluate_groups([(policy, s) for s in stacks], make, 4, 100)
+    [nominal] = evaluate_groups([(policy, [])], make, 4, 100)
+    pd.testing.assert_frame_equal(quiet, nominal)
+    assert not noisy["rms_x"].equals(nominal["rms_x"])
