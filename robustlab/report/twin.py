@@ -5,14 +5,15 @@ Pure functions of the episode rows (one per evaluation episode). Per agent and s
 ``R_sim`` is the mean return on the nominal condition (the agent's own sim) and ``R_real`` the
 mean return on the reference plant (``twin_real``, else the first plant). For a pair of agents
 ``<base>-datasheet`` / ``<base>-identified`` (and ``-datasheet-dr`` beside them) the gap closed
-by identification is, per seed,
+by identification is the ratio of the agents' means over their seeds,
 
-    (R_real,identified − R_real,datasheet) / (R_sim,datasheet − R_real,datasheet),
+    (R̄_real,identified − R̄_real,datasheet) / (R̄_sim,datasheet − R̄_real,datasheet),
 
-its interval a percentile bootstrap over seeds (over the common episodes for one-design
-agents such as LQR), from an explicit generator. Breaking points: the plants with the reference
-plant's id, ordered by their Coulomb friction, are a ladder; per seed, the last rung whose
-success rate holds the threshold and the first that breaks (DESIGN decision 10: brackets).
+its interval a percentile bootstrap resampling each agent's seeds on its own (over the common
+episodes for one-design agents such as LQR), from an explicit generator. Breaking points: the
+plants with the reference plant's id, ordered by their Coulomb friction, are a ladder; per
+seed, the last rung whose success rate holds the threshold and the first that breaks (DESIGN
+decision 10: brackets).
 
 Only seeds that pass the study's competence gate enter these tables (DESIGN decision 8, as in
 the rest of the report); the others are listed apart, with their returns, never compared.
@@ -95,9 +96,24 @@ def reality_gap(
     return pd.DataFrame(out)
 
 
+MIN_SEEDS = 5
+"""Fewer competent seeds than this on either side of a pair: the gap closed gets no interval
+(a bootstrap over so few seeds does not keep its promise; the evidence rules)."""
+
+
 def gap_closed(episodes: pd.DataFrame, plant: str, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """Per ``<base>-datasheet`` / ``<base>-identified`` pair, the gap closed by identification:
-    mean over seeds (seeds paired by index) and a 95% bootstrap interval."""
+    """Per ``<base>-datasheet`` / ``<base>-identified`` pair, the gap closed by identification
+    as a ratio of the agents' means over their competent seeds,
+
+        (R̄_real,identified − R̄_real,datasheet) / (R̄_sim,datasheet − R̄_real,datasheet),
+
+    with a 95% percentile bootstrap that resamples each agent's seeds on its own (the two
+    agents' seeds are independent training runs: seed i of one has nothing to do with seed i of
+    the other). Beside it: the gain on the plant (numerator) and the datasheet agent's gap
+    (denominator), each with its interval, and a ``verdict``: ``no gap to close`` where the
+    datasheet agent's mean gap is 0, ``gap not distinguishable from 0`` where its interval
+    reaches 0 (the ratio then says little), ``fewer than 5 seeds`` (no interval) or empty.
+    One-design agents (LQR, LQG): the same ratio over the common episodes."""
     rng = np.random.default_rng(seed)
     agents = list(dict.fromkeys(episodes["agent"]))
     sim, real = seed_returns(episodes, NOMINAL), seed_returns(episodes, plant)
@@ -106,35 +122,28 @@ def gap_closed(episodes: pd.DataFrame, plant: str, reps: int = 2000, seed: int =
         for reference in (base + DATASHEET, base + DATASHEET + "-dr"):
             if reference not in agents:
                 continue
-            ds_sim = sim[sim["agent"] == reference].set_index("train_seed")["R"]
-            ds_real = real[real["agent"] == reference].set_index("train_seed")["R"]
-            id_real = real[real["agent"] == base + IDENTIFIED].set_index("train_seed")["R"]
-            if len(ds_sim) == 1 and len(id_real) == 1:
-                per = _episode_gap_closed(episodes, plant, reference, base + IDENTIFIED)
-            else:  # seeds paired by their number, where both agents have it
-                seeds = ds_sim.index.intersection(ds_real.index).intersection(id_real.index)
-                ds, idn = ds_real[seeds].to_numpy(), id_real[seeds].to_numpy()
-                denominator = ds_sim[seeds].to_numpy() - ds
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    per = np.where(np.abs(denominator) > 0, (idn - ds) / denominator, np.nan)
-            low, high = _bootstrap(np.asarray(per, dtype=float), rng, reps)
-            finite = np.asarray(per, dtype=float)
-            finite = finite[np.isfinite(finite)]
-            out.append(
-                {
-                    "identified": base + IDENTIFIED,
-                    "reference": reference,
-                    "n": len(finite),
-                    "gap_closed": float(finite.mean()) if len(finite) else np.nan,
-                    "low": low,
-                    "high": high,
-                }
-            )
+            identified = base + IDENTIFIED
+            ds = pd.concat(
+                [sim[sim["agent"] == reference].set_index("train_seed")["R"].rename("sim"),
+                 real[real["agent"] == reference].set_index("train_seed")["R"].rename("real")],
+                axis=1, join="inner",
+            ).to_numpy()  # fmt: skip
+            idn = real[real["agent"] == identified]["R"].to_numpy()
+            if len(ds) == 0 or len(idn) == 0:
+                continue
+            one_design = len(ds) == 1 and len(idn) == 1
+            if one_design:
+                ds, idn = _episode_returns(episodes, plant, reference, identified)
+                if len(idn) == 0:
+                    continue
+            closed = _ratio_of_means(ds, idn, rng, reps, one_design)
+            out.append({"identified": identified, "reference": reference, **closed})
     return pd.DataFrame(out)
 
 
-def _episode_gap_closed(episodes, plant, reference, identified) -> np.ndarray:
-    """One-design agents: the ratio of episode means, resampled over the common episodes."""
+def _episode_returns(episodes, plant, reference, identified) -> tuple[np.ndarray, np.ndarray]:
+    """One-design agents: per common episode, the reference's (sim, real) returns and the
+    identified agent's real return (the episodes are common random numbers)."""
     rows = episodes[episodes["agent"].isin([reference, identified])]
     table = rows.pivot_table(
         index="episode", columns=["agent", "condition"], values="return", aggfunc="mean"
@@ -142,13 +151,60 @@ def _episode_gap_closed(episodes, plant, reference, identified) -> np.ndarray:
     try:
         s, r, i = table[(reference, NOMINAL)], table[(reference, plant)], table[(identified, plant)]
     except KeyError:
-        return np.array([np.nan])
-    # the statistic of each resample is a ratio of means; hand back per-episode "pseudo" values
-    # whose mean is that ratio (exact for the point estimate; the bootstrap resamples them)
-    denominator = (s - r).mean()
-    if denominator == 0:
-        return np.array([np.nan])
-    return ((i - r) / denominator).to_numpy()
+        return np.empty((0, 2)), np.empty(0)
+    return np.column_stack([s, r]), i.to_numpy()
+
+
+def _ratio_of_means(
+    ds: np.ndarray, idn: np.ndarray, rng: np.random.Generator, reps: int, one_design: bool
+) -> dict[str, Any]:
+    """The gap closed, its parts and their intervals: ``ds`` rows (R_sim, R_real) of the
+    datasheet agent, ``idn`` the identified agent's R_real (per seed; per common episode, and
+    resampled together, for one design)."""
+    gain = idn.mean() - ds[:, 1].mean()
+    gap = ds[:, 0].mean() - ds[:, 1].mean()
+    if one_design:
+        picks = rng.integers(0, len(idn), size=(reps, len(idn)))
+        ds_picks = id_picks = picks
+    else:
+        ds_picks = rng.integers(0, len(ds), size=(reps, len(ds)))
+        id_picks = rng.integers(0, len(idn), size=(reps, len(idn)))
+    gains = idn[id_picks].mean(axis=1) - ds[ds_picks, 1].mean(axis=1)
+    gaps = ds[ds_picks, 0].mean(axis=1) - ds[ds_picks, 1].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.where(gaps != 0, gains / gaps, np.nan)
+    few = not one_design and min(len(ds), len(idn)) < MIN_SEEDS
+
+    def interval(values: np.ndarray) -> tuple[float, float]:
+        values = values[np.isfinite(values)]
+        if few or len(values) == 0:
+            return (np.nan, np.nan)
+        return float(np.quantile(values, 0.025)), float(np.quantile(values, 0.975))
+
+    gap_low, gap_high = interval(gaps)
+    if gap == 0:
+        verdict = "no gap to close"
+    elif few:
+        verdict = f"fewer than {MIN_SEEDS} seeds: no interval"
+    elif gap_low <= 0 <= gap_high:
+        verdict = "gap not distinguishable from 0"
+    else:
+        verdict = ""
+    low, high = interval(ratios) if gap != 0 else (np.nan, np.nan)
+    return {
+        "n_reference": 1 if one_design else len(ds),
+        "n_identified": 1 if one_design else len(idn),
+        "gap_closed": float(gain / gap) if gap != 0 else np.nan,
+        "low": low,
+        "high": high,
+        "gain": float(gain),
+        "gain_low": interval(gains)[0],
+        "gain_high": interval(gains)[1],
+        "gap": float(gap),
+        "gap_low": gap_low,
+        "gap_high": gap_high,
+        "verdict": verdict,
+    }
 
 
 def ladder(plants: dict[str, Any], plant: str) -> list[tuple[str, float]]:
@@ -296,8 +352,11 @@ def twin_section(
         "reality_gap": f"R_sim: nominal condition (the agent's own sim); R_real: {plant}. "
         "Interval: 95% bootstrap over seeds (over episodes for one design). rms_x: the "
         "cart's RMS excursion, m, a gap in behaviour that saturated returns hide.",
-        "gap_closed": "(R_real,identified − R_real,datasheet) / (R_sim,datasheet − "
-        "R_real,datasheet); 1 closes the gap, 0 changes nothing. 95% bootstrap interval.",
+        "gap_closed": "(R̄_real,identified − R̄_real,datasheet) / (R̄_sim,datasheet − "
+        "R̄_real,datasheet), means over each agent's competent seeds; 1 closes the gap, 0 "
+        "changes nothing. gain: the numerator, gap: the denominator. 95% bootstrap intervals "
+        "resampling each agent's seeds on its own (over the common episodes for one design); "
+        f"none below {MIN_SEEDS} seeds.",
         "twin_breaking_points": f"Ladder of Coulomb friction on {plant}'s twin; a rung holds "
         f"at a success rate >= {HOLDS}.",
         "identification": "95% intervals from the fit's Jacobian (robustlab.identify); "
@@ -324,10 +383,15 @@ def twin_section(
             + ("." if judged is not None else " (no gate applied: every seed counts)."),
         )
     closed = tables.get("gap_closed", pd.DataFrame())
-    if not closed.empty and (closed["n"] == 0).any():
+    if not closed.empty and (closed["verdict"] == "no gap to close").any():
         paragraphs.append(
-            "Where a datasheet agent shows no reality gap (R_sim = R_real on every seed), there "
-            "is no gap to close: its gap closed is undefined (–)."
+            "Where a datasheet agent shows no reality gap in return (R_sim = R_real), there is "
+            "no gap to close: its gap closed is undefined (–)."
+        )
+    if not closed.empty and (closed["verdict"] == "gap not distinguishable from 0").any():
+        paragraphs.append(
+            "Where the datasheet agent's gap has an interval that reaches 0, the ratio divides "
+            "by a gap that may not exist: read the gain on the plant (its own interval) instead."
         )
     gap = tables.get("reality_gap", pd.DataFrame())
     if not gap.empty and (gap["gap_low"] <= 0).all():

@@ -51,10 +51,12 @@ def test_a_stopped_agent_is_the_agent_capped_at_its_stop_and_the_others_go_on_un
     assert _same(b.policy, b_capped.policy)
     pd.testing.assert_frame_equal(b.curve, b_capped.curve)
     # Where the agent trains on, its episodes set the batch's padded length, and the others'
-    # sums round differently: equal within rounding.
+    # sums round differently: equal within rounding, which 20 Adam steps amplify by an amount
+    # that depends on the CPU's BLAS (1.8e-5 at most on an AVX2 AMD EPYC). A real leak between
+    # the agents would move weights by the order of lr × steps (5e-3 × 20 = 0.1).
     sb, sf = b.policy.state_dict(), b_full.policy.state_dict()
     for key in sb:
-        torch.testing.assert_close(sb[key], sf[key], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(sb[key], sf[key], rtol=1e-3, atol=1e-4)
     assert not _same(a.policy, full.policy)
 
 
