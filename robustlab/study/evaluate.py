@@ -216,11 +216,12 @@ def rollout(
         force = info.get("force")
         if force is None:
             force = np.asarray(actions, dtype=np.float64).reshape(episodes, -1)[:, 0]
-        returns[active] += rewards[active]
-        lengths[active] += 1
-        effort_sq[active] += np.square(np.asarray(force, dtype=np.float64)[active])
+        # ended slots add an exact 0 (cheaper than gathering and scattering the active ones)
+        returns += np.where(active, rewards, 0.0)
+        lengths += active
+        effort_sq += np.where(active, np.square(np.asarray(force, dtype=np.float64)), 0.0)
         if has_state:
-            state_sq[active] += np.square(base.state[active])
+            state_sq += np.where(active[:, None], np.square(base.state), 0.0)
         timing.add(info, active)
         ended = active & (terminated | truncated)
         if ended.any():

@@ -157,7 +157,12 @@ class LqgController:
             innovation = z[new] - start @ self.C.T
             self.filtered[new] = start + innovation @ self.gains[0].T
         old = ~new
-        if old.any():
+        if not new.any():  # every slot past its first step: the same sums, without the masks
+            prior = self.filtered @ self.F.T + self.forces[:, k][:, None] * self.G
+            gain = self.gains[np.minimum(self.steps, len(self.gains) - 1)]
+            innovation = z - prior @ self.C.T
+            self.filtered = prior + np.einsum("nij,nj->ni", gain, innovation)
+        elif old.any():
             prior = self.filtered[old] @ self.F.T + self.forces[old, k][:, None] * self.G
             gain = self.gains[np.minimum(self.steps[old], len(self.gains) - 1)]
             innovation = z[old] - prior @ self.C.T
