@@ -1,20 +1,20 @@
 """Breaking-point search against the batched grid that gives the same brackets (issue 14 item 7).
 
-Every agent × design seed (LQR and LQG, one design each) is searched on three float factors
-(sensor noise std, action noise std, push force) over the lattice of the range at resolution
-range / 100. ``search``: robustlab's engine as ``robustlab run`` runs ``[[searches]]`` in one
-task (this benchmark runs in one process, as a run on one worker): the three searches in
-lockstep (:func:`robustlab.search.search_in_lockstep`, ``points_per_round`` levels a round),
-round ``r`` of all of them one evaluation, split by
-:func:`robustlab.study.searches.lockstep_batches` into batched envs where every policy drives
-its own slots (:func:`robustlab.study.evaluate.evaluate_groups`): sensor noise and push share
-one env (each probe with the other's layer at its nominal), action noise runs apart (its layer
-rewrites the action, so it is not padded). ``grid``: all 101 levels of the lattice, evaluated
-as the runner evaluates a sweep (one task per policy and sweep, its levels side by side,
-``max_batch`` slots at a time; the runner batches no levels across sweeps or policies), its
-brackets read by the same bracket function. Both run in this process, timed alternately; the
-brackets must agree (``same_brackets``) for the row to count. Rates are brackets per minute;
-the ratio is the grid's wall time over the search's. Results are not written to disk by either.
+Every agent × design seed (LQR and LQG, one design each) is searched on three float factors (sensor
+noise std, action noise std, push force) over the lattice of the range at resolution range / 100.
+``search``: robustlab's engine as ``robustlab run`` runs ``[[searches]]`` in one task (this
+benchmark runs in one process, as a run on one worker): the three searches in lockstep
+(:func:`robustlab.search.search_in_lockstep`, ``points_per_round`` levels a round), round ``r`` of
+all of them one evaluation, split by :func:`robustlab.study.searches.lockstep_batches` into batched
+envs where every policy drives its own slots (:func:`robustlab.study.evaluate.evaluate_groups`): the
+three searches share one env, each probe carrying the other searches' layers at their nominal (which
+leave a slot exactly as it is; action noise at std 0 passes the action down untouched). ``grid``:
+all 101 levels of the lattice, evaluated as the runner evaluates a sweep (one task per policy and
+sweep, its levels side by side, ``max_batch`` slots at a time; the runner batches no levels across
+sweeps or policies), its brackets read by the same bracket function. Both run in this process, timed
+alternately; the brackets must agree (``same_brackets``) for the row to count. Rates are brackets
+per minute; the ratio is the grid's wall time over the search's. Results are not written to disk by
+either.
 """
 
 from __future__ import annotations
