@@ -31,6 +31,9 @@ REFERENCE_PLANT = "twin_real"
 DATASHEET, IDENTIFIED = "-datasheet", "-identified"
 HOLDS = 0.9
 """A rung of the ladder holds when this share of its episodes succeeds."""
+MIN_SEEDS = 5
+"""Fewer competent seeds than this: a reality gap or a gap closed gets no interval (a bootstrap
+over so few seeds does not keep its promise; the evidence rules)."""
 DEFAULT_COULOMB = 0.5
 """The twin's default Coulomb friction, N (``TwinParams.coulomb_friction``)."""
 
@@ -63,7 +66,8 @@ def reality_gap(
     episodes: pd.DataFrame, plant: str, reps: int = 2000, seed: int = 0
 ) -> pd.DataFrame:
     """Per agent: R_sim, R_real and the gap R_sim − R_real (mean over seeds, 95% interval
-    over seeds, or over the paired episodes when the agent has one seed)."""
+    over seeds, none below :data:`MIN_SEEDS` seeds, or over the paired episodes when the agent
+    has one seed)."""
     rng = np.random.default_rng(seed)
     out = []
     for agent, rows in episodes.groupby("agent", sort=False):
@@ -74,8 +78,10 @@ def reality_gap(
         per_seed = (
             sim.groupby("train_seed")["return"].mean() - real.groupby("train_seed")["return"].mean()
         ).dropna()
-        if len(per_seed) > 1:
+        if len(per_seed) >= MIN_SEEDS:
             low, high = _bootstrap(per_seed.to_numpy(), rng, reps)
+        elif len(per_seed) > 1:  # too few seeds for an interval that keeps its promise
+            low, high = np.nan, np.nan
         else:  # one design: paired by the common episode index
             paired = sim.set_index("episode")["return"] - real.set_index("episode")["return"]
             low, high = _bootstrap(paired.dropna().to_numpy(), rng, reps)
@@ -94,11 +100,6 @@ def reality_gap(
             }
         )
     return pd.DataFrame(out)
-
-
-MIN_SEEDS = 5
-"""Fewer competent seeds than this on either side of a pair: the gap closed gets no interval
-(a bootstrap over so few seeds does not keep its promise; the evidence rules)."""
 
 
 def gap_closed(episodes: pd.DataFrame, plant: str, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
@@ -350,7 +351,8 @@ def twin_section(
     shown = []
     notes = {
         "reality_gap": f"R_sim: nominal condition (the agent's own sim); R_real: {plant}. "
-        "Interval: 95% bootstrap over seeds (over episodes for one design). rms_x: the "
+        f"Interval: 95% bootstrap over seeds, none below {MIN_SEEDS} (over episodes for one "
+        "design). rms_x: the "
         "cart's RMS excursion, m, a gap in behaviour that saturated returns hide.",
         "gap_closed": "(R̄_real,identified − R̄_real,datasheet) / (R̄_sim,datasheet − "
         "R̄_real,datasheet), means over each agent's competent seeds; 1 closes the gap, 0 "

@@ -97,6 +97,8 @@ def test_the_gap_closed_is_a_ratio_of_means_over_independent_seeds():
     three = gap_closed(pd.DataFrame(few), "twin_real", reps=100).iloc[0]
     assert three["gap_closed"] == pytest.approx(0.5) and np.isnan(three["low"])
     assert three["verdict"] == "fewer than 5 seeds: no interval"
+    gap = reality_gap(pd.DataFrame(few), "twin_real").set_index("agent").loc["sac-datasheet"]
+    assert gap["gap"] == pytest.approx(400.0) and np.isnan(gap["gap_low"])
 
 
 def test_the_ladder_brackets_the_breaking_friction_per_seed():
