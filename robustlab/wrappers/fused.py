@@ -444,14 +444,9 @@ class FusedStack:
         if self.drift is None:
             return _NO_DRIFT
         drift, names, params = self.drift.kernel, self.drift_names, self.env.params
-        if len(names) == 1:  # tuples of one, without the loops
-            name = names[0]
-            base, nominal = (drift.base[name],), (drift.nominal[name],)
-            targets = (getattr(params, name),)
-        else:
-            base = tuple([drift.base[name] for name in names])
-            nominal = tuple([drift.nominal[name] for name in names])
-            targets = tuple([getattr(params, name) for name in names])
+        base = tuple([drift.base[name] for name in names])
+        nominal = tuple([drift.nominal[name] for name in names])
+        targets = tuple([getattr(params, name) for name in names])
         return (drift.keys, drift.elapsed, self.drift_kinds, self.drift_relative,
                 self.drift_fields, base, nominal, targets, drift.time_step,
                 np.empty((len(names), self.n)))  # fmt: skip

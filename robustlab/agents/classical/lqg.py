@@ -148,7 +148,8 @@ class LqgController:
         z = obs[:, self.measured]
         k = self.compensate_delay
         new = self.steps == 0
-        if new.any():
+        any_new = bool(new.any())
+        if any_new:
             start = (
                 np.zeros((new.sum(), 4))
                 if self.initial_estimate == "zero"
@@ -156,13 +157,9 @@ class LqgController:
             )
             innovation = z[new] - start @ self.C.T
             self.filtered[new] = start + innovation @ self.gains[0].T
-        old = ~new
-        if not new.any():  # every slot past its first step: the same sums, without the masks
-            prior = self.filtered @ self.F.T + self.forces[:, k][:, None] * self.G
-            gain = self.gains[np.minimum(self.steps, len(self.gains) - 1)]
-            innovation = z - prior @ self.C.T
-            self.filtered = prior + np.einsum("nij,nj->ni", gain, innovation)
-        elif old.any():
+        # with every slot past its first step, a slice: the same sums without a masked gather
+        old = ~new if any_new else slice(None)
+        if not any_new or old.any():
             prior = self.filtered[old] @ self.F.T + self.forces[old, k][:, None] * self.G
             gain = self.gains[np.minimum(self.steps[old], len(self.gains) - 1)]
             innovation = z[old] - prior @ self.C.T
