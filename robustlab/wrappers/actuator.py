@@ -8,13 +8,55 @@ a 1-D Box action space they are in the action's own units.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from pydantic import Field
 
 from robustlab import streams
+from robustlab.envs import compiled
+from robustlab.streams import NORMAL_TABLE, normal_at
 from robustlab.wrappers.config import PerturbationConfig, PerturbationError
 from robustlab.wrappers.kernel import BoolArray, EnvView, Kernel, StepBatch
+
+
+@compiled.compiled
+def add_action_noise(keys, elapsed, action, std, per_unit, quiet, round32, table, noise, out):
+    """Gaussian noise on every slot's commanded force, in one pass.
+
+    Slot ``i`` draws ``action.shape[1]`` standard normals (float32), draw ``elapsed[i]`` of its
+    key ``keys[i]``, times ``std[i]`` (float32, N) into ``noise[i]``; ``out[i]`` receives
+    ``action[i] + noise[i] / per_unit[i]`` (float64 maths; ``per_unit``: N per action unit),
+    rounded to float32 where ``round32`` (a float32 action space), or ``action[i]`` itself
+    where ``quiet[i]`` (a slot at std 0: the nominal command, bit for bit; ``out`` is then
+    float64). The only form of this maths: the layer calls it once a step, compiled or as its
+    uncompiled source.
+    """
+    dims = action.shape[1]
+    for i in range(action.shape[0]):
+        draw = np.uint64(elapsed[i])
+        for k in range(dims):
+            z = normal_at(keys[i], draw, dims, k, table) * std[i]
+            noise[i, k] = z
+            if quiet[i]:
+                out[i, k] = action[i, k]
+            elif round32:
+                out[i, k] = np.float32(action[i, k] + np.float64(z) / per_unit[i])
+            else:
+                out[i, k] = action[i, k] + np.float64(z) / per_unit[i]
+
+
+compiled.refresh_caches(globals(), streams, compiled)
+PLAIN = compiled.plain_twins(globals())
+"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
+COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
+"""The compiled functions by name."""
+
+
+def kernels() -> Any:
+    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
+    the uncompiled source."""
+    return COMPILED if compiled.is_compiled() else PLAIN
 
 
 class _Actuator(Kernel):
@@ -76,20 +118,38 @@ class GaussianActionNoiseKernel(_Actuator):
     def __init__(self, config: GaussianActionNoiseConfig, view: EnvView):
         super().__init__(config, view)
         # float32, as the draws: what ``z * std`` gives for a Python float ``std``
-        self.std = self.per_slot([c.std for c in self.configs], np.float32)[:, None]
-        self.quiet = self.std[:, 0] == 0
+        self.std = self.per_slot([c.std for c in self.configs], np.float32)
+        self.quiet = self.std == 0
         """Slots at std 0, whose action passes untouched: the nominal condition, bit for bit."""
+        self.round32 = self.dtype == np.float32
+        self.out_dtype = np.float32 if self.round32 and not self.quiet.any() else np.float64
+        """float64 where some slot passes its action untouched, else the action space's."""
+        self.ones = np.ones(self.num_envs)
 
     def action(self, action: np.ndarray, live: BoolArray) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64).reshape(self.num_envs, -1)
-        self.noise = streams.normal(self.keys, self.elapsed, action.shape[1])
-        self.noise *= self.std
-        noisy = (action + self.noise / self.newtons_per_unit()).astype(self.dtype)
+        self.noise = np.empty(action.shape, dtype=np.float32)
+        out = np.empty(action.shape, dtype=self.out_dtype)
+        per_unit = self.view.param("force_max") if self.in_newtons else self.ones
+        compiled.call(
+            kernels().add_action_noise,
+            self.keys,
+            self.elapsed,
+            action,
+            self.std,
+            per_unit,
+            self.quiet,
+            self.round32,
+            NORMAL_TABLE,
+            self.noise,
+            out,
+        )
+        if self.round32 or self.dtype == np.float64:
+            return out
+        rounded = out.astype(self.dtype)  # another action dtype: rounded as numpy rounds it
         if not self.quiet.any():
-            return noisy
-        out = noisy.astype(np.float64)  # the noisy slots' values stay those of ``self.dtype``
-        out[self.quiet] = action[self.quiet]
-        return out
+            return rounded
+        return np.where(self.quiet[:, None], out, rounded.astype(np.float64))
 
     def after_step(self, batch: StepBatch, live: BoolArray) -> None:
         batch.record(self.name, self.noise)

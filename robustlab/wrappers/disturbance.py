@@ -24,8 +24,65 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from robustlab import streams
+from robustlab.envs import compiled
+from robustlab.streams import bits32_at
 from robustlab.wrappers.config import PerturbationConfig, PerturbationError, scalar_or_list
 from robustlab.wrappers.kernel import BoolArray, EnvView, Kernel, StepBatch
+
+_HALF = np.uint64(2**31)
+"""A uniform uint32 below this is a push to the right (a random direction's even odds)."""
+
+
+@compiled.compiled
+def push_forces(
+    keys, elapsed, live, threshold, start_steps, random_sign, fixed_sign, duration, force,
+    remaining, sign, push,
+):  # fmt: skip
+    """One step of pushes on every slot, in one pass; returns whether any slot is pushed.
+
+    Slot ``i`` draws two uint32 uniforms, draw ``elapsed[i]`` of its key ``keys[i]``. A push
+    starts where the slot is ``live``, no push of its own is under way (``remaining[i]`` 0)
+    and either the first is below ``threshold[i]`` (the Poisson rate's chance in one step) or
+    ``elapsed[i]`` is one of the fixed start steps ``start_steps[i]`` (``(N, K)``, -1 pads; K
+    may be 0). Its direction is the second draw's (right below 2³¹) where ``random_sign[i]``,
+    else ``fixed_sign[i]`` (±1); it lasts ``duration[i]`` steps. ``sign`` and ``remaining``
+    are updated in place, and ``push[i]`` receives this step's external force, N: ``sign[i] ·
+    force[i]`` on a pushed slot, 0 elsewhere. The only form of this maths: the layer calls it
+    once a step, compiled or as its uncompiled source.
+    """
+    pushed = False
+    for i in range(keys.shape[0]):
+        draw = np.uint64(elapsed[i])
+        start = bits32_at(keys[i], draw, 2, 0) < threshold[i]
+        for k in range(start_steps.shape[1]):
+            if elapsed[i] == start_steps[i, k]:
+                start = True
+        if start and live[i] and remaining[i] == 0:
+            if random_sign[i]:
+                sign[i] = 1.0 if bits32_at(keys[i], draw, 2, 1) < _HALF else -1.0
+            else:
+                sign[i] = fixed_sign[i]
+            remaining[i] = duration[i]
+        if remaining[i] > 0 and live[i]:
+            remaining[i] -= 1
+            push[i] = sign[i] * force[i]
+            pushed = True
+        else:
+            push[i] = 0.0
+    return pushed
+
+
+compiled.refresh_caches(globals(), streams, compiled)
+PLAIN = compiled.plain_twins(globals())
+"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
+COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
+"""The compiled functions by name."""
+
+
+def kernels() -> Any:
+    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
+    the uncompiled source."""
+    return COMPILED if compiled.is_compiled() else PLAIN
 
 
 class _MujocoCartView(EnvView):
@@ -181,18 +238,10 @@ class PushCartKernel(Kernel[PushCartConfig]):
         )
         starts = [sorted({round(t / dt) + 1 for t in c.times}) for c in configs]
         width = max(len(t) for t in starts)
-        self.start_steps = (
-            self.per_slot([t + [-1] * (width - len(t)) for t in starts], np.int64)
-            if width
-            else None
-        )
-        """``(N, K)`` steps at which fixed-time pushes start (-1 pads), or None."""
-        directions = [c.direction for c in configs]
-        self.random_sign = None
-        if "random" in directions:
-            random = [d == "random" for d in directions]
-            self.random_sign = slice(None) if all(random) else self.per_slot(random, bool)
-        self.fixed_sign = self.per_slot([-1.0 if d == "left" else 1.0 for d in directions])
+        self.start_steps = self.per_slot([t + [-1] * (width - len(t)) for t in starts], np.int64)
+        """``(N, K)`` steps at which fixed-time pushes start (-1 pads; K = 0 without any)."""
+        self.random_sign = self.per_slot([c.direction == "random" for c in configs], np.bool_)
+        self.fixed_sign = self.per_slot([-1.0 if c.direction == "left" else 1.0 for c in configs])
         self.remaining = np.zeros(self.num_envs, dtype=np.int64)
         self.sign = np.ones(self.num_envs)
         self.push = np.zeros(self.num_envs)
@@ -203,26 +252,24 @@ class PushCartKernel(Kernel[PushCartConfig]):
         self.push[mask] = 0.0
 
     def before_step(self, live: BoolArray) -> None:
-        bits = streams.uniform_bits(self.keys, self.elapsed, 2)
-        starts = bits[:, 0] < self.threshold
-        if self.start_steps is not None:
-            starts |= (self.elapsed[:, None] == self.start_steps).any(axis=1)
-        starts &= live & (self.remaining == 0)
-        sign = self.fixed_sign
-        if self.random_sign is not None:
-            drawn = np.where(bits[:, 1] < 2**31, 1.0, -1.0)
-            sign = (
-                drawn
-                if isinstance(self.random_sign, slice)
-                else np.where(self.random_sign, drawn, sign)
-            )
-        self.sign = np.where(starts, sign, self.sign)
-        self.remaining = np.where(starts, self.duration, self.remaining)
-        pushing = (self.remaining > 0) & live
-        self.remaining -= pushing
-        self.push = np.where(pushing, self.sign * self.force, 0.0)
+        self.push = np.empty(self.num_envs)  # a new array per step: infos are kept by users
+        pushed = compiled.call(
+            kernels().push_forces,
+            self.keys,
+            self.elapsed,
+            np.asarray(live, dtype=np.bool_),
+            self.threshold,
+            self.start_steps,
+            self.random_sign,
+            self.fixed_sign,
+            self.duration,
+            self.force,
+            self.remaining,
+            self.sign,
+            self.push,
+        )
         self.saved = None
-        if pushing.any():
+        if pushed:
             # Added to (and later restored) what is there, so stacked pushes add up.
             self.saved = self.view.external_force()
             self.view.set_external_force(self.saved + self.push)

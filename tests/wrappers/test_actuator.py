@@ -118,3 +118,30 @@ def test_action_noise_at_std_zero_is_the_nominal_condition_bit_for_bit():
     [nominal] = evaluate_groups([(policy, [])], make, 4, 100)
     pd.testing.assert_frame_equal(quiet, nominal)
     assert not noisy["rms_x"].equals(nominal["rms_x"])
+
+
+class _Recorder(EchoEnv):
+    """An echo env with a 1-D action space of ``dtype`` that keeps the action it received."""
+
+    def __init__(self, dtype):
+        super().__init__(1)
+        self.action_space = gym.spaces.Box(-100.0, 100.0, (1,), dtype=dtype)
+        self.received = None
+
+    def step(self, action):
+        self.received = np.asarray(action)
+        return super().step(np.asarray(action, dtype=np.float32))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_action_noise_command_is_rounded_to_the_action_space_dtype(dtype):
+    """The noisy command is ``action + noise`` in float64, then in the action space's dtype:
+    float32 on the cart-poles, left in float64 on a float64 space (not cut to float32)."""
+    recorder = _Recorder(dtype)
+    env = wrap(recorder, "action_noise", std=0.5)
+    env.reset(seed=3)
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.array([0.3]))
+        noise = np.float64(info["action_noise"][0])
+        assert recorder.received.dtype == dtype
+        assert recorder.received[0] == dtype(0.3 + noise)
