@@ -2,9 +2,9 @@
 
 A comparison of learned agents means little when one trained on 25 times the experience of
 another (REVIEW finding 11). This module states each agent's budget as its study file sets it
-and as an environment-step cap, the steps each seed used (read from its learning curve), and
-which settings the study changed from the algorithm's defaults, the only trace of tuning effort
-that a study file holds.
+and as an environment-step cap, the steps each seed used (read from its learning curve), which
+settings the study changed from the algorithm's defaults, and the tuning effort the study file
+states (an agent's ``tuning`` table: settings tried, and where they are recorded).
 """
 
 from __future__ import annotations
@@ -25,7 +25,16 @@ NOT_TUNING = {"timesteps", "episodes", "stop_at"}
 """Config fields that set how long an agent trains, reported as its budget, not as tuning."""
 TUNING_NOT_STATED = "tuning effort not stated in the study file"
 """What the report says of an agent that keeps its algorithm's default settings."""
-AGENT_COMMON = {"name", "algo", "train_perturbations", "reward", "reference", "env", "seeds"}
+AGENT_COMMON = {
+    "name",
+    "algo",
+    "train_perturbations",
+    "reward",
+    "reference",
+    "env",
+    "seeds",
+    "tuning",
+}
 """Agent-table keys that are not the algorithm's settings (an old manifest's flat tables)."""
 
 COLUMNS = [
@@ -39,6 +48,8 @@ COLUMNS = [
     "steps_max",
     "episodes_median",
     "changed_settings",
+    "settings_tried",
+    "tuning_record",
     "tuning",
 ]
 """The columns of ``tables/budgets.csv``, in order."""
@@ -167,11 +178,8 @@ def budget_table(
             used = pd.Series(recorded, dtype=float).sort_index()
         episodes = mine.groupby("train_seed").size() if not mine.empty else pd.Series(dtype=int)
         changed = changed_settings(algo, settings)
-        tuning = (
-            TUNING_NOT_STATED
-            if not changed
-            else f"{TUNING_NOT_STATED}; settings changed from the defaults: " + ", ".join(changed)
-        )
+        stated = dict(agent.get("tuning") or {})
+        tuning = tuning_text(stated, changed)
         rows.append(
             {
                 "agent": name,
@@ -184,10 +192,69 @@ def budget_table(
                 "steps_max": float(used.max()) if used.size else float("nan"),
                 "episodes_median": float(episodes.median()) if episodes.size else float("nan"),
                 "changed_settings": "; ".join(changed),
+                "settings_tried": stated.get("settings_tried"),
+                "tuning_record": stated.get("record", ""),
                 "tuning": tuning,
             }
         )
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def tuning_text(stated: Mapping[str, Any], changed: Sequence[str]) -> str:
+    """The budget table's ``tuning`` cell: the study file's statement (``settings_tried``,
+    ``record``) if it makes one, else :data:`TUNING_NOT_STATED`; then the changed settings."""
+    if stated.get("settings_tried"):
+        n = int(stated["settings_tried"])
+        text = f"{n} setting{'s' if n != 1 else ''} tried"
+        text += f" (record: {stated['record']})" if stated.get("record") else ""
+    else:
+        text = TUNING_NOT_STATED
+    if changed:
+        text += "; settings changed from the defaults: " + ", ".join(changed)
+    return text
+
+
+def _is_learned(algo: str) -> bool:
+    """True unless ``algo`` is a design the seed does not change (LQR, LQG)."""
+    entry = ALGORITHMS.get(algo)
+    return entry is None or not entry.deterministic_in_seed
+
+
+def tuning_line(table: pd.DataFrame) -> str:
+    """Whether the learned agents had equal tuning effort, as their study file states it.
+
+    Equal effort can be claimed only when every learned agent states ``settings_tried`` and
+    they all state the same number; otherwise the sentence says which agents differ or are
+    silent. The designs (LQR, LQG) are left out: their seed does not change them.
+    """
+    learned = table[[_is_learned(str(a)) for a in table["algorithm"]]]
+    if learned.empty:
+        return ""
+    tried = pd.to_numeric(learned["settings_tried"], errors="coerce")
+    silent = list(learned.loc[tried.isna(), "agent"])
+    counts = ", ".join(
+        f"{agent} {int(n)}" for agent, n in zip(learned["agent"], tried, strict=True) if pd.notna(n)
+    )
+    if silent:
+        text = "Equal tuning effort cannot be judged: the study file does not state it for " + (
+            ", ".join(silent) + "."
+        )
+        return text + (f" Settings tried, where stated: {counts}." if counts else "")
+    if tried.nunique() == 1 and int(tried.iloc[0]) == 1:
+        return (
+            "Equal tuning effort, as the study file states it: no learned agent was tuned on "
+            "this task (each keeps the one setting it was given)."
+        )
+    if tried.nunique() == 1:
+        n = int(tried.iloc[0])
+        return (
+            f"Equal tuning effort, as the study file states it: every learned agent's settings "
+            f"were chosen from {n} setting{'s' if n != 1 else ''} tried on this task."
+        )
+    return (
+        "Unequal tuning effort, as the study file states it (settings tried per agent: "
+        f"{counts}): a difference between these agents may be one of tuning."
+    )
 
 
 def _steps(v: float) -> str:
@@ -236,6 +303,13 @@ def budget_lines(table: pd.DataFrame) -> list[str]:
                 "The learned agents used similar budgets: medians over seeds from "
                 f"{_steps(lo['steps_median'])} to {_steps(hi['steps_median'])} environment steps."
             )
+    stated = (
+        "settings_tried" in table
+        and pd.to_numeric(table["settings_tried"], errors="coerce").notna().any()
+    )
+    if stated:
+        out.append(tuning_line(table))
+        return out
     default = list(table.loc[table["changed_settings"] == "", "agent"])
     changed = table[table["changed_settings"] != ""]
     text = "Equal tuning effort cannot be judged: the study file does not state it."

@@ -202,6 +202,7 @@ def _nominal_section(
     reproduction: pd.DataFrame,
     improvement: pd.DataFrame,
     no_success: str | None = None,
+    settings: pd.DataFrame | None = None,
 ) -> Section:
     sec = Section("Nominal performance", anchor="nominal")
     if no_success:
@@ -234,6 +235,18 @@ def _nominal_section(
             )
         )
         sec.paragraphs += repro.reproduction_lines(reproduction)
+    if settings is not None and not settings.empty:
+        sec.tables.append(
+            Table(
+                "One joint verdict per setting",
+                repro.setting_display(settings),
+                "A setting is the group of references that name it. It is consistent when every "
+                "reference is; each reference is judged against a prediction interval at "
+                "1 − 5%/k for a setting of k references (Bonferroni), so a setting that "
+                "reproduces all of them is called inconsistent with probability at most 5%.",
+                w.csv(settings, "reproduction_settings"),
+            )
+        )
     pairs = improvement[improvement["condition"] == NOMINAL] if not improvement.empty else None
     if pairs is not None and not pairs.empty:
         sec.tables.append(
@@ -732,6 +745,7 @@ def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
     )
     improvement = tables.improvement_table(episodes, reps, seed)
     reproduction = repro.reproduction_table(all_seeds, run.agents, run.spec.get("env"))  # exempt
+    settings = repro.setting_table(all_seeds, run.agents, run.spec.get("env"))  # exempt too
     margins = tables.margins_table(run.margins)
     one_factor = tables._one_factor_sweeps(plain_sweeps, all_seeds)
     brackets = breaking.with_competence(
@@ -762,7 +776,7 @@ def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
         _overview_section(w, overview, not_competent),
         _setup_section(run, reps, seed),
         _competence_section(w, judged, gate),
-        _nominal_section(w, cells, reproduction, improvement, no_success),
+        _nominal_section(w, cells, reproduction, improvement, no_success, settings),
         _learning_section(w, run, palette),
         *_sweep_sections(w, run, cells, retained, overview, improvement, margins, palette),
         *crossed_sections(w, run.run_dir, crossed_episodes, run.sweeps),
@@ -799,7 +813,9 @@ def _build(run: RunData, out: Path, reps: int, seed: int, dpi: int) -> None:
         )
     sections += [s for s in [worst_case_section(w, run.run_dir, judged, reps, seed)] if s]
     sections.append(Section("Methods", _methods(reps, seed, gate), anchor="methods"))
-    found = summary.findings(cells, overview, improvement, reproduction, run.level_labels, judged)
+    found = summary.findings(
+        cells, overview, improvement, reproduction, run.level_labels, judged, settings
+    )
     searched = [str(s.get("name")) for s in run.spec.get("searches") or []]
     limits = breaking.search_findings(medians, searched)
     limits += worst_case_findings(run.run_dir, judged, reps, seed)

@@ -9,6 +9,7 @@ test means, next to those means and the share of seeds at or above the reference
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ VERDICTS = ("consistent", "inconsistent", "uninformative")
 COLUMNS = [
     "agent",
     "algorithm",
+    "setting",
     "reference_mean",
     "reference_std",
     "reference_episodes",
@@ -44,6 +46,7 @@ COLUMNS = [
     "seed_max",
     "n_at_or_above",
     "share_at_or_above",
+    "pi_confidence",
     "pi_low",
     "pi_high",
     "pi_width",
@@ -55,6 +58,22 @@ COLUMNS = [
     "verdict_reason",
 ]
 """The columns of ``tables/reproduction.csv``, in order."""
+SETTING_COLUMNS = [
+    "setting",
+    "agents",
+    "n_references",
+    "family_confidence",
+    "member_confidence",
+    "n_consistent",
+    "n_inconsistent",
+    "n_uninformative",
+    "consistent",
+    "inconsistent",
+    "uninformative",
+    "member_intervals",
+    "joint_verdict",
+]
+"""The columns of ``tables/reproduction_settings.csv``, in order."""
 
 
 def return_range(env: Mapping[str, Any] | None) -> tuple[float, float] | None:
@@ -239,6 +258,7 @@ def reproduction_table(
     episodes: pd.DataFrame,
     agents: Sequence[Mapping[str, Any]],
     study_env: Mapping[str, Any] | None = None,
+    confidence: float = CONFIDENCE,
 ) -> pd.DataFrame:
     """Every declared reference value against a prediction interval for one new run of ours.
 
@@ -249,63 +269,144 @@ def reproduction_table(
     on the per-seed nominal test means); a deterministic design's is over its test episodes
     (:func:`episode_prediction_interval`, for a test of the reference's ``episodes``, else ours).
     Columns: :data:`COLUMNS`; ``seed_means`` lists the per-seed test means in ``train_seeds``
-    order, separated by "; ".
+    order, separated by "; "; ``setting`` is the reference's ``setting`` ("" if none).
     """
+    nominal = _nominal_rows(episodes)
+    rows = []
+    for spec in agents:
+        mine = nominal[nominal["agent"] == spec["name"]]
+        if spec.get("reference") and not mine.empty:
+            rows.append(_reference_row(spec, mine, study_env, confidence))
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def _nominal_rows(episodes: pd.DataFrame) -> pd.DataFrame:
     nominal = episodes[episodes["condition"] == NOMINAL]
     if "kind" in nominal.columns:
         nominal = nominal[nominal["kind"] == SWEEP]
-    rows = []
+    return nominal
+
+
+def _reference_row(
+    spec: Mapping[str, Any],
+    mine: pd.DataFrame,
+    study_env: Mapping[str, Any] | None,
+    confidence: float,
+) -> dict[str, Any]:
+    """One agent's row of :func:`reproduction_table` (``mine``: its nominal episode rows)."""
+    ref = spec["reference"]
+    algo = str(spec.get("algo") or mine["algorithm"].iloc[0])
+    bounds = return_range(spec.get("env") or study_env)
+    means = _nominal_seed_means(mine)
+    ref_mean = float(ref["return_mean"])
+    entry = ALGORITHMS.get(algo)
+    if entry is not None and entry.deterministic_in_seed:
+        one = mine[mine["train_seed"] == means.index[0]]["return"].to_numpy()
+        new = int(ref.get("episodes") or one.size)
+        interval = episode_prediction_interval(one, new, bounds, confidence)
+    else:
+        interval = prediction_interval(means.to_numpy(), bounds, confidence)
+    word, reason = verdict(ref_mean, interval, bounds)
+    at_or_above = int((means.to_numpy() >= ref_mean - 1e-9).sum())
+    inside = interval["kind"] == "interval" and (
+        interval["low"] - 1e-9 <= ref_mean <= interval["high"] + 1e-9
+    )
+    return {
+        "agent": spec["name"],
+        "algorithm": algo,
+        "setting": ref.get("setting") or "",
+        "reference_mean": ref_mean,
+        "reference_std": ref.get("return_std"),
+        "reference_episodes": ref.get("episodes"),
+        "reference_source": ref.get("source", ""),
+        "train_seeds": "; ".join(str(int(s)) for s in means.index),
+        "seed_means": "; ".join(fmt_value(round(float(v), 2)) for v in means),
+        "n_seeds": int(means.size),
+        "n_episodes": len(mine),
+        "mean": float(means.mean()),
+        "seed_sd": float(means.std(ddof=1)) if means.size > 1 else float("nan"),
+        "seed_min": float(means.min()),
+        "seed_max": float(means.max()),
+        "n_at_or_above": at_or_above,
+        "share_at_or_above": at_or_above / means.size,
+        "pi_confidence": confidence,
+        "pi_low": interval["low"],
+        "pi_high": interval["high"],
+        "pi_width": interval["width"],
+        "pi_method": interval["method"],
+        "metric_low": bounds[0] if bounds else float("nan"),
+        "metric_high": bounds[1] if bounds else float("nan"),
+        "reference_inside": bool(inside),
+        "verdict": word,
+        "verdict_reason": reason,
+    }
+
+
+def joint_verdict(verdicts: Sequence[str]) -> str:
+    """One verdict for a setting from its references' verdicts: "inconsistent" if any is,
+    else "consistent" if all are, else "uninformative" (some could not be judged)."""
+    if not verdicts:
+        raise ValueError("joint_verdict needs at least one verdict")
+    if "inconsistent" in verdicts:
+        return "inconsistent"
+    return "consistent" if all(v == "consistent" for v in verdicts) else "uninformative"
+
+
+def setting_table(
+    episodes: pd.DataFrame,
+    agents: Sequence[Mapping[str, Any]],
+    study_env: Mapping[str, Any] | None = None,
+    family_confidence: float = CONFIDENCE,
+) -> pd.DataFrame:
+    """One joint verdict per setting: the references that name the same ``setting`` together.
+
+    A setting (one reading of a published protocol, say) is consistent with the publication when
+    every one of its ``k`` references is. Judging ``k`` references each at 95% would call a
+    faithful setting inconsistent with probability up to ``1 - 0.95^k`` (23% at ``k`` = 5), so
+    each reference is judged here against a prediction interval at ``1 - (1 -
+    family_confidence) / k`` (Bonferroni): the chance that a setting which reproduces all its
+    references is called inconsistent is then at most ``1 - family_confidence``. Joint verdict:
+    :func:`joint_verdict` of the members' verdicts at that level. Columns:
+    :data:`SETTING_COLUMNS`. Empty when no reference names a setting.
+    """
+    nominal = _nominal_rows(episodes)
+    members: dict[str, list[tuple[Mapping[str, Any], pd.DataFrame]]] = {}
     for spec in agents:
-        ref = spec.get("reference")
+        setting = (spec.get("reference") or {}).get("setting")
         mine = nominal[nominal["agent"] == spec["name"]]
-        if not ref or mine.empty:
-            continue
-        algo = str(spec.get("algo") or mine["algorithm"].iloc[0])
-        bounds = return_range(spec.get("env") or study_env)
-        means = _nominal_seed_means(mine)
-        ref_mean = float(ref["return_mean"])
-        entry = ALGORITHMS.get(algo)
-        if entry is not None and entry.deterministic_in_seed:
-            one = mine[mine["train_seed"] == means.index[0]]["return"].to_numpy()
-            new = int(ref.get("episodes") or one.size)
-            interval = episode_prediction_interval(one, new, bounds)
-        else:
-            interval = prediction_interval(means.to_numpy(), bounds)
-        word, reason = verdict(ref_mean, interval, bounds)
-        at_or_above = int((means.to_numpy() >= ref_mean - 1e-9).sum())
-        inside = interval["kind"] == "interval" and (
-            interval["low"] - 1e-9 <= ref_mean <= interval["high"] + 1e-9
-        )
+        if setting and not mine.empty:
+            members.setdefault(str(setting), []).append((spec, mine))
+    rows = []
+    for setting, group in members.items():
+        k = len(group)
+        level = 1 - (1 - family_confidence) / k
+        judged = [_reference_row(spec, mine, study_env, level) for spec, mine in group]
+        words = [r["verdict"] for r in judged]
+        word = joint_verdict(words)
+
+        def named(which: str, judged: list[dict[str, Any]] = judged) -> str:
+            return "; ".join(r["agent"] for r in judged if r["verdict"] == which)
+
         rows.append(
             {
-                "agent": spec["name"],
-                "algorithm": algo,
-                "reference_mean": ref_mean,
-                "reference_std": ref.get("return_std"),
-                "reference_episodes": ref.get("episodes"),
-                "reference_source": ref.get("source", ""),
-                "train_seeds": "; ".join(str(int(s)) for s in means.index),
-                "seed_means": "; ".join(fmt_value(round(float(v), 2)) for v in means),
-                "n_seeds": int(means.size),
-                "n_episodes": len(mine),
-                "mean": float(means.mean()),
-                "seed_sd": float(means.std(ddof=1)) if means.size > 1 else float("nan"),
-                "seed_min": float(means.min()),
-                "seed_max": float(means.max()),
-                "n_at_or_above": at_or_above,
-                "share_at_or_above": at_or_above / means.size,
-                "pi_low": interval["low"],
-                "pi_high": interval["high"],
-                "pi_width": interval["width"],
-                "pi_method": interval["method"],
-                "metric_low": bounds[0] if bounds else float("nan"),
-                "metric_high": bounds[1] if bounds else float("nan"),
-                "reference_inside": bool(inside),
-                "verdict": word,
-                "verdict_reason": reason,
+                "setting": setting,
+                "agents": "; ".join(r["agent"] for r in judged),
+                "n_references": k,
+                "family_confidence": family_confidence,
+                "member_confidence": level,
+                "n_consistent": words.count("consistent"),
+                "n_inconsistent": words.count("inconsistent"),
+                "n_uninformative": words.count("uninformative"),
+                "consistent": named("consistent"),
+                "inconsistent": named("inconsistent"),
+                "uninformative": named("uninformative"),
+                "member_intervals": "; ".join(
+                    f"{r['agent']} {_interval_text(SimpleNamespace(**r))}" for r in judged
+                ),
+                "joint_verdict": word,
             }
         )
-    return pd.DataFrame(rows, columns=COLUMNS)
+    return pd.DataFrame(rows, columns=SETTING_COLUMNS)
 
 
 def _interval_text(r: Any) -> str:
@@ -374,4 +475,42 @@ def reproduction_finding(table: pd.DataFrame) -> list[str]:
         f"Reproduction of {n} single-run reference value{'s' if n != 1 else ''} against a 95% "
         "prediction interval for one new run of ours: " + "; ".join(parts) + " (an interval "
         f"over more than {UNINFORMATIVE_SHARE:.0%} of the return range is uninformative)."
+    ]
+
+
+def setting_display(table: pd.DataFrame) -> pd.DataFrame:
+    """The per-setting table as the report prints it (one row per setting)."""
+    return pd.DataFrame(
+        {
+            "setting": table["setting"],
+            "references": table["n_references"],
+            "each judged at": [f"{c:.0%}" for c in table["member_confidence"]],
+            "consistent": table["n_consistent"],
+            "inconsistent": [
+                f"{r.n_inconsistent}" + (f" ({r.inconsistent})" if r.inconsistent else "")
+                for r in table.itertuples()
+            ],
+            "uninformative": [
+                f"{r.n_uninformative}" + (f" ({r.uninformative})" if r.uninformative else "")
+                for r in table.itertuples()
+            ],
+            "joint verdict": table["joint_verdict"],
+        }
+    )
+
+
+def setting_finding(table: pd.DataFrame) -> list[str]:
+    """The summary's sentence: which settings are consistent with all their references."""
+    if table.empty:
+        return []
+    parts = []
+    for word in VERDICTS:
+        names = list(table.loc[table["joint_verdict"] == word, "setting"])
+        if names:
+            parts.append(f"{word}: {', '.join(names)}")
+    family = float(table["family_confidence"].iloc[0])
+    return [
+        f"One joint verdict per setting ({len(table)} settings; a setting is consistent when "
+        f"all its references are, each judged at the Bonferroni level for {family:.0%} over the "
+        "setting): " + "; ".join(parts) + "."
     ]

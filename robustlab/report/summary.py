@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from robustlab.agents import is_classical, is_external
-from robustlab.report.reproduction import reproduction_finding
+from robustlab.report.reproduction import reproduction_finding, setting_finding
 from robustlab.results import NOMINAL
 
 
@@ -280,12 +280,15 @@ def findings(
     reproduction: pd.DataFrame,
     level_labels: dict[str, dict[str, str]] | None = None,
     competence: pd.DataFrame | None = None,
+    settings: pd.DataFrame | None = None,
 ) -> list[str]:
     """All summary findings, most important first. ``summary``: competent cells;
-    ``overview``: :func:`robustlab.report.tables.overview_table`."""
+    ``overview``: :func:`robustlab.report.tables.overview_table`; ``settings``:
+    :func:`robustlab.report.reproduction.setting_table`."""
     out = competence_findings(competence) if competence is not None else []
     out += nominal_finding(summary, improvement)
     out += reproduction_finding(reproduction)  # one sentence: the verdicts against single runs
+    out += setting_finding(settings) if settings is not None else []
     if not overview.empty:
         for condition, rows in overview.groupby("condition", sort=False):
             out += degradation_findings(rows, level_labels)

@@ -71,7 +71,8 @@ _PACKAGES = (
 
 def spec_hash(spec: StudySpec) -> str:
     """The hash that identifies a study's resolved spec (a study without worst cases, crossed
-    sweeps or ``[eval] plants`` hashes as before they existed, so its run folders stay valid)."""
+    sweeps, ``[eval] plants``, agents' ``tuning`` or references' ``setting`` hashes as before
+    they existed, so its run folders stay valid)."""
     resolved = without_identified(spec).resolved()  # as written: identified values apart
     if not resolved.get("worst_case"):
         resolved.pop("worst_case", None)
@@ -85,6 +86,11 @@ def spec_hash(spec: StudySpec) -> str:
     for table in resolved.get("searches") or []:
         if table.get("split") == "even":
             table.pop("split", None)
+    for agent in resolved["agents"]:  # nor an agent without a tuning or a reference setting
+        if agent.get("tuning") is None:
+            agent.pop("tuning", None)
+        if agent.get("reference") and agent["reference"].get("setting") is None:
+            agent["reference"].pop("setting", None)
     return stable_hash(resolved, 20)
 
 

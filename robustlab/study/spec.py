@@ -103,6 +103,18 @@ class ReferenceSpec(StrictConfig):
     """Episodes the published mean is over, if stated."""
     source: str = ""
     """Where the number comes from (report, table, page)."""
+    setting: Name | None = None
+    """A name this reference shares with the others of one setting (one reading of a published
+    protocol, say): the report gives each setting one joint verdict (``reproduction_settings``)."""
+
+
+class TuningSpec(StrictConfig):
+    """How much tuning an agent's settings cost: what a reader needs to judge equal effort."""
+
+    settings_tried: int = Field(ge=1)
+    """Settings measured on this task before these were kept, these included (1: not tuned)."""
+    record: str = ""
+    """Where the settings tried and their measurements are written down (a file, a section)."""
 
 
 class AgentSpec(StrictConfig):
@@ -122,6 +134,8 @@ class AgentSpec(StrictConfig):
     """This agent's own environment (default: the study's), e.g. the discrete cart-pole."""
     seeds: tuple[int, ...] | None = None
     """This agent's own training seeds (default: the study's), e.g. fewer for a costly one."""
+    tuning: TuningSpec | None = None
+    """The tuning effort behind this agent's settings; the report judges equal effort from it."""
     settings: dict[str, Any] = Field(default_factory=dict)
     """The algorithm's own fields (everything else in the ``[[agents]]`` table)."""
 
@@ -374,7 +388,16 @@ class StudySpec(StrictConfig):
         return self.model_dump(mode="json")
 
 
-_AGENT_COMMON = {"name", "algo", "train_perturbations", "reward", "reference", "env", "seeds"}
+_AGENT_COMMON = {
+    "name",
+    "algo",
+    "train_perturbations",
+    "reward",
+    "reference",
+    "env",
+    "seeds",
+    "tuning",
+}
 
 
 def load_study(path: str | Path) -> StudySpec:

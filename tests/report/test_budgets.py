@@ -158,3 +158,43 @@ def test_steps_used_are_what_training_recorded_where_it_did():
     )
     row = table.iloc[0]
     assert (row["steps_min"], row["steps_max"]) == (1024, 2048)
+
+
+def _tuned(name: str, algo: str, tried: int | None) -> dict:
+    agent = {"name": name, "algo": algo, "settings": {}}
+    if tried is not None:
+        agent["tuning"] = {"settings_tried": tried, "record": "study file, tuning record"}
+    return agent
+
+
+def _tuning_table(*agents: dict) -> pd.DataFrame:
+    return budgets.budget_table(pd.DataFrame(columns=list(CURVE_COLUMNS)), list(agents))
+
+
+def test_equal_tuning_effort_is_claimed_only_when_every_learned_agent_states_the_same():
+    equal = _tuning_table(
+        _tuned("ppo", "ppo", 3), _tuned("sac", "sac", 3), _tuned("lqr", "lqr", None)
+    )
+    assert equal.set_index("agent").loc["ppo", "tuning"] == (
+        "3 settings tried (record: study file, tuning record)"
+    )
+    assert budgets.budget_lines(equal)[-1] == (
+        "Equal tuning effort, as the study file states it: every learned agent's settings were "
+        "chosen from 3 settings tried on this task."
+    )  # LQR, a design, states nothing and is not judged
+    unequal = _tuning_table(_tuned("ppo", "ppo", 3), _tuned("sac", "sac", 1))
+    assert budgets.budget_lines(unequal)[-1] == (
+        "Unequal tuning effort, as the study file states it (settings tried per agent: ppo 3, "
+        "sac 1): a difference between these agents may be one of tuning."
+    )
+    untuned = _tuning_table(_tuned("ppo", "ppo", 1), _tuned("sac", "sac", 1))
+    assert budgets.budget_lines(untuned)[-1] == (
+        "Equal tuning effort, as the study file states it: no learned agent was tuned on this "
+        "task (each keeps the one setting it was given)."
+    )
+    silent = _tuning_table(_tuned("ppo", "ppo", 3), _tuned("sac", "sac", None))
+    assert budgets.budget_lines(silent)[-1] == (
+        "Equal tuning effort cannot be judged: the study file does not state it for sac. "
+        "Settings tried, where stated: ppo 3."
+    )
+    assert silent.set_index("agent").loc["sac", "tuning"] == budgets.TUNING_NOT_STATED

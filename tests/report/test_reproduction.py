@@ -158,3 +158,91 @@ def test_reproduction_csv_and_summary_in_the_report(report_dir):
     text = (report_dir / "report.md").read_text()
     assert "95% prediction interval for one new run" in text
     assert "Reproduction of 3 single-run reference values" in text
+
+
+TIGHT = [100.0, 102.0, 98.0, 101.0, 99.0]
+"""Seed means with mean 100 and s = 1.581: the 95% prediction interval for one new run is
+100 ± 2.776 · 1.581 · sqrt(1.2) = [95.19, 104.81]; at 99% (Bonferroni for 5) ± 4.604 · … =
+[92.03, 107.97]."""
+
+
+def _setting(setting: str, refs: list[float], means: list[list[float]]):
+    agents = [
+        _agent(f"{setting}-{i}", "reinforce", ref, setting=setting) for i, ref in enumerate(refs)
+    ]
+    episodes = pd.concat(
+        [_episodes(a["name"], "reinforce", m) for a, m in zip(agents, means, strict=True)]
+    )
+    return agents, episodes
+
+
+def test_a_setting_gets_one_joint_verdict_at_the_bonferroni_level():
+    """Five references per setting. In "faithful" every reference lies inside its interval, one
+    of them (106) only at the Bonferroni level 99%: alone at 95% it would be "inconsistent",
+    which a faithful setting of five suffers with probability up to 23%. In "off" one reference
+    (150) lies outside even the 99% interval, so the setting is inconsistent, naming it. In
+    "vague" one agent's seeds cover the return range and none is outside: uninformative."""
+    refs = [106.0, 100.0, 101.0, 99.0, 100.0]
+    a1, e1 = _setting("faithful", refs, [TIGHT] * 5)
+    a2, e2 = _setting("off", [150.0, *refs[1:]], [TIGHT] * 5)
+    a3, e3 = _setting("vague", refs, [LAB_B50, *[TIGHT] * 4])
+    agents, episodes = a1 + a2 + a3, pd.concat([e1, e2, e3])
+    env = {"id": "robustlab/CartPoleLab-v0"}
+
+    alone = repro.reproduction_table(episodes, agents, env).set_index("agent")
+    assert alone.loc["faithful-0", "verdict"] == "inconsistent"  # 106 > 104.81 at 95%
+    assert alone.loc["faithful-0", "setting"] == "faithful"
+
+    table = repro.setting_table(episodes, agents, env).set_index("setting")
+    assert list(table.columns) == repro.SETTING_COLUMNS[1:]
+    assert list(table.index) == ["faithful", "off", "vague"]
+    assert table["member_confidence"].tolist() == pytest.approx([0.99] * 3)
+    assert table.loc["faithful", "n_consistent"] == 5
+    assert table.loc["faithful", "joint_verdict"] == "consistent"
+    assert "faithful-0 [92.03, 108] (width 15.95)" in table.loc["faithful", "member_intervals"]
+    assert table.loc["off", "joint_verdict"] == "inconsistent"
+    assert table.loc["off", "inconsistent"] == "off-0"
+    assert (table.loc["vague", "joint_verdict"], table.loc["vague", "uninformative"]) == (
+        "uninformative",
+        "vague-0",
+    )
+    (finding,) = repro.setting_finding(table.reset_index())
+    assert "consistent: faithful; inconsistent: off; uninformative: vague" in finding
+
+
+def test_joint_verdict_rules():
+    assert repro.joint_verdict(["consistent"] * 3) == "consistent"
+    assert repro.joint_verdict(["consistent", "uninformative"]) == "uninformative"
+    assert repro.joint_verdict(["uninformative", "inconsistent"]) == "inconsistent"
+    with pytest.raises(ValueError, match="at least one"):
+        repro.joint_verdict([])
+
+
+def test_references_without_a_setting_give_no_setting_table():
+    episodes = _episodes("b50", "reinforce", LAB_B50)
+    table = repro.setting_table(episodes, [_agent("b50", "reinforce", 500.0)])
+    assert table.empty and list(table.columns) == repro.SETTING_COLUMNS
+    assert repro.setting_finding(table) == []
+
+
+def test_the_report_carries_the_joint_verdict_per_setting(run_dir, tmp_path):
+    import json
+    import shutil
+
+    from robustlab.report import build_report
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    manifest = json.loads((run / "manifest.json").read_text())
+    for agent in manifest["spec"]["agents"]:
+        if agent["reference"]:
+            agent["reference"]["setting"] = "lab-protocol"
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    out = build_report(run, tmp_path / "report", reps=50)
+    table = pd.read_csv(out / "tables" / "reproduction_settings.csv")
+    assert list(table.columns) == repro.SETTING_COLUMNS
+    assert table["setting"].tolist() == ["lab-protocol"]
+    assert table["n_references"].tolist() == [3]
+    text = (out / "report.md").read_text()
+    assert "One joint verdict per setting" in text
+    assert "each judged at the Bonferroni level for 95% over the setting" in text

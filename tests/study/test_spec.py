@@ -25,18 +25,19 @@ def test_shipped_studies_validate():
 # Computed before issue 11's refactor (after issue 20 added eval.max_batch): a move of a module
 # or a config base must change neither the run folder's spec hash nor a cached model's key.
 # Issues 13/14 add [competence] (default success >= 0.9) and [[searches]] to every resolved spec:
-# the spec hashes changed then, the model keys did not.
+# the spec hashes changed then, the model keys did not. Issue 15 adds each learned agent's
+# `tuning` statement to the study files: their spec hashes changed, their model keys did not.
 PINNED = {
     # issue 15: 10 REINFORCE and PPO seeds, 5 SAC (REINFORCE trains its seeds together, so its
     # model keys changed)
-    "lab_reproduction": ("831b74ed674d52062a9d", "faa401adca412b52"),
+    "lab_reproduction": ("381ffe9436699acddec8", "faa401adca412b52"),
     # issue 15: tuned PPO/SAC settings, stop_at and 10 seeds (5 in the quick start); LQR's model
     # key is unchanged
-    "quickstart": ("0b997772a22b9a9dda8e", "a7040fc4f2eccd24"),
-    "reward_shaping": ("6a64229b64d4e9da6e45", "a7040fc4f2eccd24"),
-    "robustness_sweep": ("c9a668dc5902332d3d17", "a7040fc4f2eccd24"),
-    "sim_to_real": ("e97b4bdb1dd0b9578faa", "a7040fc4f2eccd24"),
-    "limits": ("e14817d4d38cb7e76d31", "a7040fc4f2eccd24"),
+    "quickstart": ("7b75d21043b57e39118b", "a7040fc4f2eccd24"),
+    "reward_shaping": ("560e0c921f5c06089636", "a7040fc4f2eccd24"),
+    "robustness_sweep": ("f0dc4e4a0e2eedeb8248", "a7040fc4f2eccd24"),
+    "sim_to_real": ("fccce8f09df5cbec7e75", "a7040fc4f2eccd24"),
+    "limits": ("b548cf546a05bd87753b", "a7040fc4f2eccd24"),
 }
 
 
@@ -262,3 +263,23 @@ def test_a_rounded_up_budget_is_warned_about_with_the_steps_that_train(tmp_path,
     assert (
         "robustlab: warning: " + str(study) + ": agents[0]: timesteps = 20000 trains 32768 steps"
     ) in capsys.readouterr().err
+
+
+def test_a_tuning_table_is_checked_and_is_not_an_algorithm_setting():
+    from robustlab.study.plan import model_key
+    from robustlab.study.spec import parse_study
+
+    def study(**tuning) -> dict:
+        agent = {"name": "ppo", "algo": "ppo", "timesteps": 16384, **tuning}
+        return {"name": "s", "seeds": [0], "agents": [agent]}
+
+    spec = parse_study(study(tuning={"settings_tried": 3, "record": "P1-P3 above"}))
+    agent = spec.agents[0]
+    assert agent.tuning is not None and agent.tuning.settings_tried == 3
+    assert "tuning" not in agent.settings
+    plain = parse_study(study())
+    assert model_key(spec, agent, 0) == model_key(plain, plain.agents[0], 0)  # same models
+    with pytest.raises(StudyError, match="settings_tried"):
+        parse_study(study(tuning={"settings_tried": 0}))
+    with pytest.raises(StudyError, match="tried"):
+        parse_study(study(tuning={"tried": 3}))
