@@ -273,8 +273,9 @@ def _learning_section(w: _Writer, run: RunData, palette: dict) -> Section:
                 budgets.budget_display(budget),
                 "Budget as the study file sets it and as a cap in environment steps (an episode "
                 "budget times the episode length); steps used: the last point of each seed's "
-                "learning curve; tuning: the settings the study changed from the algorithm's "
-                "defaults.",
+                "learning curve; tuning: the settings measured on the task, as the agent's "
+                "tuning table states them (or that it states none), and the settings the study "
+                "changed from the algorithm's defaults.",
                 w.csv(budget, "budgets"),
             )
         )

@@ -510,7 +510,8 @@ def setting_finding(table: pd.DataFrame) -> list[str]:
             parts.append(f"{word}: {', '.join(names)}")
     family = float(table["family_confidence"].iloc[0])
     return [
-        f"One joint verdict per setting ({len(table)} settings; a setting is consistent when "
+        f"One joint verdict per setting ({len(table)} setting{'s' if len(table) != 1 else ''}; "
+        "a setting is consistent when "
         f"all its references are, each judged at the Bonferroni level for {family:.0%} over the "
         "setting): " + "; ".join(parts) + "."
     ]

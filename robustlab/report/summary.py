@@ -260,8 +260,9 @@ def caveats(summary: pd.DataFrame) -> list[str]:
     out = []
     if single:
         out.append(
-            "Trained with a single seed: " + ", ".join(single) + ". Their numbers say nothing "
-            "about how another training run would do, and they carry no interval."
+            "One seed only (the one trained, or the only one of several that passed the "
+            "competence gate): " + ", ".join(single) + ". Their numbers say nothing about how "
+            "another training run would do, and they carry no interval."
         )
     few = sorted(learned.loc[learned["n_seeds"].between(2, 4), "agent"].unique())
     if few:
@@ -285,10 +286,12 @@ def findings(
     """All summary findings, most important first. ``summary``: competent cells;
     ``overview``: :func:`robustlab.report.tables.overview_table`; ``settings``:
     :func:`robustlab.report.reproduction.setting_table`."""
-    out = competence_findings(competence) if competence is not None else []
+    # A study whose references name settings asks which setting reproduces them: that leads.
+    lead = setting_finding(settings) if settings is not None else []
+    lead += reproduction_finding(reproduction) if lead else []
+    out = lead + (competence_findings(competence) if competence is not None else [])
     out += nominal_finding(summary, improvement)
-    out += reproduction_finding(reproduction)  # one sentence: the verdicts against single runs
-    out += setting_finding(settings) if settings is not None else []
+    out += [] if lead else reproduction_finding(reproduction)  # the verdicts against single runs
     if not overview.empty:
         for condition, rows in overview.groupby("condition", sort=False):
             out += degradation_findings(rows, level_labels)

@@ -98,7 +98,7 @@ def test_single_seed_build_is_deterministic_and_defaults_to_reports(tmp_path, mo
     second = build_report(run, tmp_path / "again", reps=100)
     assert (second / "report.md").read_text() == md1
     assert (second / "tables" / "cells.csv").read_text() == cells1
-    assert "Trained with a single seed" in md1
+    assert "One seed only (the one trained" in md1
     cells = pd.read_csv(first / "tables" / "cells.csv")
     assert set(cells.loc[cells["agent"] == "lqr", "ci_over"]) == {"episodes"}  # one design
 

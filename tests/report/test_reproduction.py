@@ -245,4 +245,7 @@ def test_the_report_carries_the_joint_verdict_per_setting(run_dir, tmp_path):
     assert table["n_references"].tolist() == [3]
     text = (out / "report.md").read_text()
     assert "One joint verdict per setting" in text
-    assert "each judged at the Bonferroni level for 95% over the setting" in text
+    summary = text.split("## Summary")[1].split("## ")[0]
+    first = summary.strip().splitlines()[0]  # the settings' verdicts lead the summary
+    assert first.startswith("- One joint verdict per setting (1 setting;")
+    assert "each judged at the Bonferroni level for 95% over the setting" in first
