@@ -35,6 +35,7 @@ import torch
 import robustlab  # noqa: F401  (registers the env ids)
 from robustlab.agents.competence import run_check
 from robustlab.agents.registry import ALGORITHMS
+from robustlab.study.spec import AGENT_COMMON
 
 ENV_ID = "robustlab/ContinuousCartPole-v1"
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "robustness_sweep.toml"
@@ -44,7 +45,6 @@ EVAL_EPISODES = 100
 GOALS_S = {"ppo": 60.0, "sac": 180.0}
 """CPU seconds of one core per competent seed (issue 15)."""
 GOAL_RATE = 0.8
-_NOT_SETTINGS = {"name", "algo", "reference", "seeds", "env", "reward", "train_perturbations"}
 
 
 def agent_table(study: Path, agent: str) -> tuple[str, dict[str, Any], int]:
@@ -53,7 +53,7 @@ def agent_table(study: Path, agent: str) -> tuple[str, dict[str, Any], int]:
     data = tomllib.loads(study.read_text())
     for table in data.get("agents", []):
         if table.get("name") == agent:
-            settings = {k: v for k, v in table.items() if k not in _NOT_SETTINGS}
+            settings = {k: v for k, v in table.items() if k not in AGENT_COMMON}
             return table["algo"], settings, int(data.get("eval", {}).get("seed", 10_000))
     raise SystemExit(f"{study}: no agent named {agent!r}")
 

@@ -18,6 +18,7 @@ import pandas as pd
 from robustlab.agents import ALGORITHMS
 from robustlab.envs.registration import MAX_EPISODE_STEPS
 from robustlab.report.intervals import fmt_value
+from robustlab.study import spec
 
 BUDGET_FIELDS = {"timesteps": "timesteps", "episode": "episodes"}
 """Learning-curve axis (:attr:`Algorithm.curve_axis`) -> the config field that sets the budget."""
@@ -25,16 +26,7 @@ NOT_TUNING = {"timesteps", "episodes", "stop_at"}
 """Config fields that set how long an agent trains, reported as its budget, not as tuning."""
 TUNING_NOT_STATED = "tuning effort not stated in the study file"
 """What the report says of an agent that keeps its algorithm's default settings."""
-AGENT_COMMON = {
-    "name",
-    "algo",
-    "train_perturbations",
-    "reward",
-    "reference",
-    "env",
-    "seeds",
-    "tuning",
-}
+AGENT_COMMON = spec.AGENT_COMMON
 """Agent-table keys that are not the algorithm's settings (an old manifest's flat tables)."""
 
 COLUMNS = [

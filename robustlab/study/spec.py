@@ -388,7 +388,7 @@ class StudySpec(StrictConfig):
         return self.model_dump(mode="json")
 
 
-_AGENT_COMMON = {
+AGENT_COMMON = {
     "name",
     "algo",
     "train_perturbations",
@@ -398,6 +398,7 @@ _AGENT_COMMON = {
     "seeds",
     "tuning",
 }
+"""The keys of an ``[[agents]]`` table that every algorithm shares; the others are its own."""
 
 
 def load_study(path: str | Path) -> StudySpec:
@@ -447,8 +448,8 @@ def parse_study(data: dict[str, Any], source: str = "<study>") -> StudySpec:
 
 
 def _split_agent(table: dict[str, Any]) -> dict[str, Any]:
-    common = {k: v for k, v in table.items() if k in _AGENT_COMMON}
-    common["settings"] = {k: v for k, v in table.items() if k not in _AGENT_COMMON}
+    common = {k: v for k, v in table.items() if k in AGENT_COMMON}
+    common["settings"] = {k: v for k, v in table.items() if k not in AGENT_COMMON}
     return common
 
 
