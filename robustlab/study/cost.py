@@ -307,9 +307,11 @@ def _widths(env_id: str) -> tuple[int, int]:
 
 
 def _existing(spec: StudySpec, plan: Plan, runs_root: str | Path | None) -> tuple[set, set]:
-    """Keys of cached models and ids of finished cells (of this very spec), read only."""
+    """Keys of cached models and ids of finished cells that a run would reuse (of this spec,
+    or of an earlier version whose cells it keeps, as the runner decides), read only."""
     if runs_root is None:
         return set(), set()
+    from robustlab.study import incremental
     from robustlab.study.runner import spec_hash
 
     root = Path(runs_root)
@@ -320,8 +322,13 @@ def _existing(spec: StudySpec, plan: Plan, runs_root: str | Path | None) -> tupl
         manifest = json.loads((run_dir / "manifest.json").read_text())
     except (OSError, ValueError):
         return cached, set()
-    if not isinstance(manifest, dict) or manifest.get("spec_hash") != spec_hash(spec):
+    if not isinstance(manifest, dict):
         return cached, set()
+    if manifest.get("spec_hash") != spec_hash(spec):
+        lockstep = {a.name for a in spec.agents if trains_in_lockstep(a.algo)}
+        new = incremental.reuse_record(spec, plan)
+        if incremental.reuse_conflict(manifest.get("reuse") or {}, new, lockstep) is not None:
+            return cached, set()
     cells = run_dir / "cells"
     return cached, {c.cell_id for c in plan.eval if (cells / f"{c.cell_id}.parquet").exists()}
 

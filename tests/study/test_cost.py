@@ -148,6 +148,22 @@ def test_cached_models_and_finished_cells_are_left_out(tmp_path):
     assert after.summary().startswith("done: train 0 of 1 models, evaluate 0 of 1 cells")
 
 
+def test_a_changed_study_that_reuses_its_cells_is_priced_without_them(tmp_path):
+    """A change that leaves every policy and the evaluation as they were (a description, a
+    reference's setting) reuses the run folder's cells: the estimate leaves them out, as the
+    runner does; a changed [eval] reuses none."""
+    base = 'name = "done"\nseeds = [0]\n[[agents]]\nname = "lqr"\nalgo = "lqr"\n'
+    spec = parse_study(tomllib.loads(base + "[eval]\nepisodes = 3\n"))
+    run_study(spec, runs_root=tmp_path, reports_root=None, workers=1, quiet=True)
+    changed = base.replace('algo = "lqr"', 'algo = "lqr"\nreference = { return_mean = 500.0 }')
+    kept = parse_study(
+        tomllib.loads('description = "changed"\n' + changed + "[eval]\nepisodes = 3\n")
+    )
+    assert estimate_cost(kept, tmp_path).cells_to_evaluate == 0
+    other = parse_study(tomllib.loads(base + "[eval]\nepisodes = 4\n"))
+    assert estimate_cost(other, tmp_path).cells_to_evaluate == 1
+
+
 def test_sb3_budgets_are_priced_as_the_steps_sb3_trains():
     text = STUDY.format(max_batch=16384).replace(
         "timesteps = 3000", "timesteps = 50000\nhyperparams = { n_steps = 64 }"
