@@ -223,5 +223,9 @@ def test_a_study_without_worst_cases_keeps_its_spec_hash():
         resolved["eval"].pop("plants", None)
     if resolved.get("identify") is None:
         resolved.pop("identify", None)
+    for agent in resolved["agents"]:  # nor tuning statements and references' settings
+        assert agent.pop("tuning") is None
+        if agent.get("reference"):
+            assert agent["reference"].pop("setting") is None
     assert spec_hash(spec) == stable_hash(resolved, 20), "as before worst cases existed"
     assert spec_hash(parse_study(tomllib.loads(STUDY))) != spec_hash(spec)
