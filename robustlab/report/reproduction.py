@@ -9,7 +9,6 @@ test means, next to those means and the share of seeds at or above the reference
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -383,10 +382,6 @@ def setting_table(
         judged = [_reference_row(spec, mine, study_env, level) for spec, mine in group]
         words = [r["verdict"] for r in judged]
         word = joint_verdict(words)
-
-        def named(which: str, judged: list[dict[str, Any]] = judged) -> str:
-            return "; ".join(r["agent"] for r in judged if r["verdict"] == which)
-
         rows.append(
             {
                 "setting": setting,
@@ -397,16 +392,21 @@ def setting_table(
                 "n_consistent": words.count("consistent"),
                 "n_inconsistent": words.count("inconsistent"),
                 "n_uninformative": words.count("uninformative"),
-                "consistent": named("consistent"),
-                "inconsistent": named("inconsistent"),
-                "uninformative": named("uninformative"),
+                "consistent": _agents_with(judged, "consistent"),
+                "inconsistent": _agents_with(judged, "inconsistent"),
+                "uninformative": _agents_with(judged, "uninformative"),
                 "member_intervals": "; ".join(
-                    f"{r['agent']} {_interval_text(SimpleNamespace(**r))}" for r in judged
+                    f"{r['agent']} {_interval_text(pd.Series(r))}" for r in judged
                 ),
                 "joint_verdict": word,
             }
         )
     return pd.DataFrame(rows, columns=SETTING_COLUMNS)
+
+
+def _agents_with(rows: Sequence[Mapping[str, Any]], verdict_word: str) -> str:
+    """The agents of ``rows`` (:func:`reproduction_table`'s rows) with this verdict, joined."""
+    return "; ".join(r["agent"] for r in rows if r["verdict"] == verdict_word)
 
 
 def _interval_text(r: Any) -> str:
