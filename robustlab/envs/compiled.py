@@ -118,6 +118,28 @@ def plain_twins(namespace: dict[str, Any]) -> types.SimpleNamespace:
     return types.SimpleNamespace(**twins)
 
 
+def module_kernels(
+    namespace: dict[str, Any], *dependencies: types.ModuleType
+) -> tuple[types.SimpleNamespace, types.SimpleNamespace, Callable[[], types.SimpleNamespace]]:
+    """A module's compiled functions as it publishes them: ``(PLAIN, COMPILED, kernels)``.
+
+    Call it at the end of the module (pass its ``globals()`` and the modules its compiled
+    functions call into), before any of its functions runs: it refreshes the module's disk
+    cache against ``dependencies`` (:func:`refresh_caches`), builds the uncompiled twins
+    (:func:`plain_twins`) and the compiled functions by name, and gives ``kernels()``, which
+    returns the compiled ones, or the twins where this module's switch is set to the
+    uncompiled source (:func:`use_compiled`).
+    """
+    refresh_caches(namespace, *dependencies)
+    plain = plain_twins(namespace)
+    fast = types.SimpleNamespace(**{name: namespace[name] for name in vars(plain)})
+
+    def kernels() -> types.SimpleNamespace:
+        return fast if is_compiled() else plain
+
+    return plain, fast, kernels
+
+
 def enabled_by_environment() -> bool:
     """Whether ``ROBUSTLAB_COMPILED`` leaves the compiled path on (the default)."""
     value = os.environ.get(ENV_VARIABLE, "1").strip().lower()

@@ -8,7 +8,6 @@ a 1-D Box action space they are in the action's own units.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -46,17 +45,9 @@ def add_action_noise(keys, elapsed, action, std, per_unit, quiet, round32, table
                 out[i, k] = action[i, k] + np.float64(z) / per_unit[i]
 
 
-compiled.refresh_caches(globals(), streams, compiled)
-PLAIN = compiled.plain_twins(globals())
-"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
-COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
-"""The compiled functions by name."""
-
-
-def kernels() -> Any:
-    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
-    the uncompiled source."""
-    return COMPILED if compiled.is_compiled() else PLAIN
+# This module's compiled functions (COMPILED), their uncompiled source (PLAIN, each its
+# ``py_func``) and kernels(): the one of the two the compiled switch selects now.
+PLAIN, COMPILED, kernels = compiled.module_kernels(globals(), streams, compiled)
 
 
 class _Actuator(Kernel):

@@ -304,11 +304,11 @@ def fused_step(resetting, before, env_args, outputs, after):
     return failed, any_resetting
 
 
-compiled.refresh_caches(globals(), streams, compiled, sensor, latency, plant)
-PLAIN = compiled.plain_twins(globals())
-"""The same functions, uncompiled (each runs its ``py_func``)."""
-COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
-"""The compiled functions by name."""
+# This module's compiled functions (COMPILED), their uncompiled source (PLAIN, each its
+# ``py_func``) and kernels(): the one of the two the compiled switch selects now.
+PLAIN, COMPILED, kernels = compiled.module_kernels(
+    globals(), streams, compiled, sensor, latency, plant
+)
 
 
 # --- the plan of a stack -------------------------------------------------------------------------
@@ -462,8 +462,7 @@ class FusedStack:
         resetting = env.pending_resets()
         outputs = env.step_outputs(inner.get(None))
         env_args = env.step_arguments(a, resetting)
-        physics = compiled.kernels()
-        kernels = COMPILED if physics is compiled.COMPILED else PLAIN
+        physics, stages = compiled.kernels(), kernels()
         obs_shape = outputs[1].shape
 
         drift_args = self._drift_arguments()
@@ -490,7 +489,7 @@ class FusedStack:
             drift_args
         )
         failed, any_resetting = compiled.call(
-            kernels.fused_step,
+            stages.fused_step,
             resetting,
             (a, env_args[2], d_elapsed, kinds, relative, fields, base, targets, d_step,
              noise_args[1], delay_args[1]),

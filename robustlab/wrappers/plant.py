@@ -80,17 +80,9 @@ def schedule_values(kind, relative, fields, p, t, base, out):
         out[i] = base[i] * v if relative else v
 
 
-compiled.refresh_caches(globals(), streams, compiled)
-PLAIN = compiled.plain_twins(globals())
-"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
-COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
-"""The compiled functions by name."""
-
-
-def kernels() -> Any:
-    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
-    the uncompiled source."""
-    return COMPILED if compiled.is_compiled() else PLAIN
+# This module's compiled functions (COMPILED), their uncompiled source (PLAIN, each its
+# ``py_func``) and kernels(): the one of the two the compiled switch selects now.
+PLAIN, COMPILED, kernels = compiled.module_kernels(globals(), streams, compiled)
 
 
 def _lower_bounds() -> dict[str, tuple[float, bool]]:

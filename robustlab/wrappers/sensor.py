@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from gymnasium import spaces
@@ -138,17 +138,9 @@ def add_noise(keys, elapsed, mask, every, active, std, below, noise, out, table,
             out[i, d] = below[i, d] + noise[i, d]
 
 
-compiled.refresh_caches(globals(), streams, compiled)
-PLAIN = compiled.plain_twins(globals())
-"""This module's compiled functions, uncompiled (each runs its ``py_func``)."""
-COMPILED = type(PLAIN)(**{name: globals()[name] for name in vars(PLAIN)})
-"""The compiled functions by name."""
-
-
-def kernels() -> Any:
-    """:data:`COMPILED`, or :data:`PLAIN` where :mod:`robustlab.envs.compiled` is switched to
-    the uncompiled source."""
-    return COMPILED if compiled.is_compiled() else PLAIN
+# This module's compiled functions (COMPILED), their uncompiled source (PLAIN, each its
+# ``py_func``) and kernels(): the one of the two the compiled switch selects now.
+PLAIN, COMPILED, kernels = compiled.module_kernels(globals(), streams, compiled)
 
 
 class GaussianObservationNoiseConfig(PerturbationConfig):
