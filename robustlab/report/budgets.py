@@ -232,16 +232,12 @@ def tuning_line(table: pd.DataFrame) -> str:
             ", ".join(silent) + "."
         )
         return text + (f" Settings tried, where stated: {counts}." if counts else "")
-    if tried.nunique() == 1 and int(tried.iloc[0]) == 1:
-        return (
-            "Equal tuning effort, as the study file states it: no learned agent was tuned on "
-            "this task (each keeps the one setting it was given)."
-        )
     if tried.nunique() == 1:
         n = int(tried.iloc[0])
-        return (
-            f"Equal tuning effort, as the study file states it: every learned agent's settings "
-            f"were chosen from {n} setting{'s' if n != 1 else ''} tried on this task."
+        return "Equal tuning effort, as the study file states it: " + (
+            "no learned agent was tuned on this task (each keeps the one setting it was given)."
+            if n == 1
+            else f"every learned agent's settings were chosen from {n} settings tried on this task."
         )
     return (
         "Unequal tuning effort, as the study file states it (settings tried per agent: "

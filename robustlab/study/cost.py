@@ -325,9 +325,7 @@ def _existing(spec: StudySpec, plan: Plan, runs_root: str | Path | None) -> tupl
     if not isinstance(manifest, dict):
         return cached, set()
     if manifest.get("spec_hash") != spec_hash(spec):
-        lockstep = {a.name for a in spec.agents if trains_in_lockstep(a.algo)}
-        new = incremental.reuse_record(spec, plan)
-        if incremental.reuse_conflict(manifest.get("reuse") or {}, new, lockstep) is not None:
+        if incremental.folder_conflict(spec, plan, manifest) is not None:
             return cached, set()
     cells = run_dir / "cells"
     return cached, {c.cell_id for c in plan.eval if (cells / f"{c.cell_id}.parquet").exists()}

@@ -23,7 +23,7 @@ from typing import Any
 
 from robustlab._version import __version__
 from robustlab.study.errors import StudyError
-from robustlab.study.plan import Plan, stable_hash
+from robustlab.study.plan import Plan, stable_hash, trains_in_lockstep
 from robustlab.study.spec import StudySpec
 
 RUN_SCHEMA_VERSION = 2
@@ -106,6 +106,14 @@ def reuse_conflict(old: dict[str, Any], new: dict[str, Any], lockstep: set[str])
                 "probes cannot be reused; give it another name to keep both"
             )
     return None
+
+
+def folder_conflict(spec: StudySpec, plan: Plan, manifest: dict[str, Any]) -> str | None:
+    """Why the cells of a run folder (its ``manifest``) cannot be reused by ``spec`` (planned
+    as ``plan``), or None where every cell they share is still valid: :func:`reuse_conflict`
+    of the folder's record and this study's."""
+    lockstep = {a.name for a in spec.agents if trains_in_lockstep(a.algo)}
+    return reuse_conflict(manifest.get("reuse") or {}, reuse_record(spec, plan), lockstep)
 
 
 def check_run_schema(manifest: dict[str, Any], run_dir: Path, source: str) -> None:

@@ -243,9 +243,7 @@ class StudyRun:
         if restart:
             self._discard()
             return
-        lockstep = {a.name for a in self.spec.agents if trains_in_lockstep(a.algo)}
-        new = incremental.reuse_record(self.spec, self.plan)
-        conflict = incremental.reuse_conflict(manifest.get("reuse") or {}, new, lockstep)
+        conflict = incremental.folder_conflict(self.spec, self.plan, manifest)
         if conflict is None:
             return  # the changed study reuses every cell it shares with the folder
         raise StudyError(
