@@ -254,14 +254,17 @@ class CartPoleVectorEnv(VectorEnv):
             np.empty(n, dtype=np.int8),
         )
 
-    def step_arguments(self, actions: np.ndarray, resetting: np.ndarray) -> tuple:
-        """The inputs of :func:`robustlab.envs.compiled.vector_step`, in its order."""
+    def step_arguments(
+        self, actions: np.ndarray, resetting: np.ndarray, external_force: np.ndarray | None = None
+    ) -> tuple:
+        """The inputs of :func:`robustlab.envs.compiled.vector_step`, in its order
+        (``external_force``: the force the physics adds, N, where not this env's own)."""
         p = self.params
         return (
             self._rows,
             actions,
             self.action_mode == "discrete",
-            self.external_force,
+            self.external_force if external_force is None else external_force,
             p.gravity,
             p.cart_mass,
             p.pole_mass,

@@ -4,7 +4,8 @@ When every (non-identity) layer of a stack of batched perturbation wrappers has 
 stage and the env below is :class:`~robustlab.envs.vector.CartPoleVectorEnv` with gymnasium's
 ``NEXT_STEP`` autoreset, the outermost wrapper's ``step`` runs the whole stack instead of the
 layers one by one, in one compiled call (:func:`fused_step`) and no per-layer Python:
-the drift schedules write this step's plant parameters and every layer counts the step
+every layer counts the step, the drift schedules write this step's plant parameters, the
+action noise draws the actions the physics gets and the pushes its external force
 (:func:`before_physics`), the batched physics steps, its autoresets' episode keys and
 initial states included (:func:`robustlab.envs.compiled.vector_step`), then every layer
 restarts the slots that autoreset and the observation stages (Gaussian noise, the delay ring
@@ -22,7 +23,13 @@ Stages (one of each at most; anything else falls back to the wrappers, unchanged
 - ``drift`` (:class:`~robustlab.wrappers.plant.DriftParametersKernel`) with constant, step,
   ramp and sine schedules whose values stay physically valid (no ``invalid_parameter``
   endings): :func:`~robustlab.wrappers.plant.schedule_value`, in one loop per schedule kind
-  (:func:`drift_slots`).
+  (:func:`drift_slots`);
+- ``action_noise`` (:class:`~robustlab.wrappers.actuator.GaussianActionNoiseKernel`) on the
+  cart-pole's continuous action: :func:`~robustlab.wrappers.actuator.add_action_noise`, in
+  the layers' order around the drift (it reads ``force_max``);
+- ``push`` (:class:`~robustlab.wrappers.disturbance.PushCartKernel`):
+  :func:`~robustlab.wrappers.disturbance.push_forces`, added to the env's external force for
+  the step only, as the layer sets it and puts it back.
 
 Each stage is the one implementation of its perturbation's maths: a compiled pass over the
 batch in the perturbation's own module, which the layer calls when it steps alone and the fused
@@ -57,7 +64,9 @@ from robustlab.envs.cartpole import bad_discrete_action
 from robustlab.envs.compiled import first_bad_discrete, vector_step
 from robustlab.envs.vector import CartPoleVectorEnv
 from robustlab.streams import GOLDEN, NORMAL_TABLE, splitmix
-from robustlab.wrappers import latency, plant, sensor
+from robustlab.wrappers import actuator, disturbance, latency, plant, sensor
+from robustlab.wrappers.actuator import GaussianActionNoiseKernel, add_action_noise
+from robustlab.wrappers.disturbance import PushCartKernel, push_forces
 from robustlab.wrappers.latency import DelayObservationKernel, delay_rows
 from robustlab.wrappers.plant import (
     CONSTANT,
@@ -123,6 +132,26 @@ def count_set(mask):
 
 
 @compiled.compiled
+def restart_keys(resetting, keys, elapsed):
+    """The slots that autoreset: each key moves one step along its chain, the count restarts."""
+    for i in range(resetting.shape[0]):
+        if resetting[i]:
+            keys[i] = splitmix(keys[i] + GOLDEN)
+            elapsed[i] = 0
+
+
+@compiled.compiled
+def count_step(elapsed, resetting, any_resetting):
+    """A layer's step counts ``elapsed`` grow by one in the slots that do not autoreset."""
+    if any_resetting:
+        for i in range(resetting.shape[0]):
+            elapsed[i] += np.int64(not resetting[i])
+    else:
+        for i in range(resetting.shape[0]):
+            elapsed[i] += 1
+
+
+@compiled.compiled
 def before_physics(
     resetting,
     any_resetting,
@@ -137,14 +166,27 @@ def before_physics(
     drift_time_step,
     noise_elapsed,
     delay_elapsed,
+    acting,
+    act_first,
+    pushing,
 ):
     """The layers' part of a step before the physics: every layer counts the step of the
-    slots that do not autoreset (``any_resetting``: whether any does), and the drift writes
+    slots that do not autoreset (``any_resetting``: whether any does), the drift writes
     their schedules' values (:func:`~robustlab.wrappers.plant.schedule_value` at
     ``t = (count − 1) · time_step`` s) into the plant's parameters (``drift_targets``, ``P``
-    arrays of ``(N,)``; ``P = 0``: no drift). Returns ``-1 - i`` for a bad discrete action
-    ``i``, having changed nothing, else 0. Every loop is over ``range(N)`` with a select, not a
-    branch, where a slot autoresets: LLVM compiles each to straight-line code."""
+    arrays of ``(N,)``; ``P = 0``: no drift), the action noise turns the actions into those the
+    physics gets (``acting``: the arguments of
+    :func:`~robustlab.wrappers.actuator.add_action_noise`, or None; before the drift where
+    ``act_first``, its layer being above the drift's, so that it reads the ``force_max`` of the
+    step before, as its own step would) and the pushes give this step's external force
+    (``pushing``: the arguments of :func:`~robustlab.wrappers.disturbance.push_forces`, the
+    env's external force and the array that receives it with the pushes added, N; or None).
+    Those two layers are then done with this step's draws, and their slots that autoreset
+    restart (keys, counts, pushes under way), as their own resets after the physics would. An
+    absent stage passes None, which the compiler prunes, or empty arrays (noise, delay,
+    drift). Returns ``-1 - i`` for a bad discrete action ``i``, having changed nothing, else 0.
+    Every loop is over ``range(N)`` with a select, not a branch, where a slot autoresets: LLVM
+    compiles each to straight-line code."""
     if discrete:
         bad = first_bad_discrete(actions)
         if bad >= 0:
@@ -152,12 +194,13 @@ def before_physics(
     n = resetting.shape[0]
     for elapsed in (drift_elapsed, noise_elapsed, delay_elapsed):
         if elapsed.shape[0] == n:
-            if any_resetting:
-                for i in range(n):
-                    elapsed[i] += np.int64(not resetting[i])
-            else:
-                for i in range(n):
-                    elapsed[i] += 1
+            count_step(elapsed, resetting, any_resetting)
+    if acting is not None:
+        count_step(acting[1], resetting, any_resetting)
+        if act_first:
+            add_action_noise(*acting)
+    if pushing is not None:
+        count_step(pushing[0][1], resetting, any_resetting)
     if drift_elapsed.shape[0] == n:
         for p in range(drift_kinds.shape[0]):
             kind, relative = drift_kinds[p], drift_relative[p]
@@ -176,16 +219,28 @@ def before_physics(
             else:
                 drift_slots(SINE, relative, drift_fields, p, drift_elapsed, drift_time_step,
                             resetting, any_resetting, base, target)  # fmt: skip
+    if acting is not None:
+        if not act_first:
+            add_action_noise(*acting)
+        if any_resetting:
+            restart_keys(resetting, acting[0], acting[1])
+    if pushing is not None:
+        arguments, external, applied = pushing
+        live = arguments[2]
+        for i in range(n):
+            live[i] = not resetting[i]
+        pushed = push_forces(*arguments)
+        push = arguments[-1]
+        for i in range(n):  # what the layer's own step sets, and puts back after the physics
+            applied[i] = external[i] + push[i] if pushed else external[i]
+        if any_resetting:
+            restart_keys(resetting, arguments[0], arguments[1])
+            remaining = arguments[9]
+            for i in range(n):
+                if resetting[i]:
+                    remaining[i] = 0
+                    push[i] = 0.0
     return 0
-
-
-@compiled.compiled
-def restart_keys(resetting, keys, elapsed):
-    """The slots that autoreset: each key moves one step along its chain, the count restarts."""
-    for i in range(resetting.shape[0]):
-        if resetting[i]:
-            keys[i] = splitmix(keys[i] + GOLDEN)
-            elapsed[i] = 0
 
 
 @compiled.compiled
@@ -307,7 +362,7 @@ def fused_step(resetting, before, env_args, outputs, after):
 # This module's compiled functions (COMPILED), their uncompiled source (PLAIN, each its
 # ``py_func``) and kernels(): the one of the two the compiled switch selects now.
 PLAIN, COMPILED, kernels = compiled.module_kernels(
-    globals(), streams, compiled, sensor, latency, plant
+    globals(), streams, compiled, sensor, latency, plant, actuator, disturbance
 )
 
 
@@ -335,6 +390,15 @@ def _fusable(kernel: Any) -> bool:
     """Whether this kernel has a compiled stage here (see the module's docstring)."""
     if isinstance(kernel, GaussianObservationNoiseKernel | DelayObservationKernel):
         return kernel.view.observation_space.dtype == np.float32
+    if isinstance(kernel, GaussianActionNoiseKernel):
+        return (
+            isinstance(kernel.view, BatchView)
+            and kernel.in_newtons
+            and kernel.view.action_space.shape == (1,)
+            and kernel.dtype in (np.float32, np.float64)
+        )
+    if isinstance(kernel, PushCartKernel):
+        return isinstance(kernel.view, BatchView)
     if isinstance(kernel, DriftParametersKernel):
         return (
             isinstance(kernel.view, BatchView)
@@ -382,7 +446,7 @@ class FusedStack:
         self.layers = layers
         self.n = n = env.num_envs
         self.every_slot = np.ones(n, dtype=np.bool_)
-        self.noise = self.delay = self.drift = None
+        self.noise = self.delay = self.drift = self.actuator = self.pusher = None
         stages = []
         for layer in layers:
             kernel = layer.kernel
@@ -393,9 +457,22 @@ class FusedStack:
             elif isinstance(kernel, DelayObservationKernel):
                 self.delay = layer
                 stages.append(DELAY)
+            elif isinstance(kernel, GaussianActionNoiseKernel):
+                self.actuator = layer
+            elif isinstance(kernel, PushCartKernel):
+                self.pusher = layer
             else:
                 self.drift = layer
         self.stages = np.array(stages, dtype=np.int64)
+        # The layers step outermost first: action noise above the drift reads force_max
+        # before the drift writes this step's value.
+        self.act_first = self.drift is None or (
+            self.actuator is not None and layers.index(self.actuator) > layers.index(self.drift)
+        )
+        self._live = np.empty(n, dtype=np.bool_)
+        """The slots that step, for the pushes (written in the compiled pass)."""
+        self._applied = np.empty(n)
+        """The external force the physics adds in a pushed step, N."""
         self.top = layers[-1]
         if self.drift is not None:
             kernel = self.drift.kernel
@@ -451,6 +528,29 @@ class FusedStack:
                 self.drift_fields, base, nominal, targets, drift.time_step,
                 np.empty((len(names), self.n)))  # fmt: skip
 
+    def _actuator_arguments(self, a: np.ndarray) -> tuple | None:
+        """The action noise's arguments (:func:`~robustlab.wrappers.actuator.add_action_noise`)
+        for the checked ``(N,)`` actions ``a``; its output is what the physics gets. None
+        without action noise."""
+        if self.actuator is None:
+            return None
+        k, n = self.actuator.kernel, self.n
+        noise, out = np.empty((n, 1), dtype=np.float32), np.empty((n, 1), dtype=k.out_dtype)
+        commanded = np.asarray(a, dtype=np.float64).reshape(n, 1)
+        return (k.keys, k.elapsed, commanded, k.std, self.env.params.force_max, k.quiet,
+                k.round32, NORMAL_TABLE, noise, out)  # fmt: skip
+
+    def _push_arguments(self) -> tuple | None:
+        """The pushes' arguments (:func:`~robustlab.wrappers.disturbance.push_forces`), the
+        env's external force and the array the pushed one goes into; None without pushes."""
+        if self.pusher is None:
+            return None
+        k = self.pusher.kernel
+        push = np.empty(self.n)  # a new array per step, as the layer's: infos are kept by users
+        arguments = (k.keys, k.elapsed, self._live, k.threshold, k.start_steps, k.random_sign,
+                     k.fixed_sign, k.duration, k.force, k.remaining, k.sign, push)  # fmt: skip
+        return arguments, self.env.external_force, self._applied
+
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -461,7 +561,12 @@ class FusedStack:
         a = check_actions(actions, env.single_action_space, n).reshape(n)  # as checked_actions
         resetting = env.pending_resets()
         outputs = env.step_outputs(inner.get(None))
-        env_args = env.step_arguments(a, resetting)
+        acting, pushing = self._actuator_arguments(a), self._push_arguments()
+        env_args = env.step_arguments(
+            a if acting is None else acting[-1].reshape(n),  # the noisy actions
+            resetting,
+            None if pushing is None else self._applied,
+        )
         physics, stages = compiled.kernels(), kernels()
         obs_shape = outputs[1].shape
 
@@ -492,7 +597,7 @@ class FusedStack:
             stages.fused_step,
             resetting,
             (a, env_args[2], d_elapsed, kinds, relative, fields, base, targets, d_step,
-             noise_args[1], delay_args[1]),
+             noise_args[1], delay_args[1], acting, self.act_first, pushing),
             env_args,
             outputs,
             (self.every_slot, outputs[1], d_keys, d_elapsed, base,
@@ -512,6 +617,11 @@ class FusedStack:
             line.head = head
             delay.delay = delay_out
             results["delay"] = delay_obs
+        if acting is not None:
+            self.actuator.kernel.noise = acting[-2]
+        if pushing is not None:
+            self.pusher.kernel.push = pushing[0][-1]
+            self.pusher.kernel.saved = None
         self._record(info, drift_args, results, resetting, any_resetting)
         return results[self.output], reward, terminated, truncated, info
 
@@ -535,6 +645,11 @@ class FusedStack:
                 if not any_resetting or live.any():
                     masks = dict.fromkeys(self._drift_masks, live)
                     info[key], info[mask_key] = {**drift.values, **masks}, live
+            elif layer is self.actuator or layer is self.pusher:
+                if not any_resetting or live.any():  # the slots that stepped
+                    kernel = layer.kernel
+                    info[key] = kernel.noise if layer is self.actuator else kernel.push
+                    info[mask_key] = live
             else:
                 if recorded is None:
                     recorded = self.every_slot.copy()

@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 
 from robustlab.envs import compiled
-from robustlab.wrappers import PERTURBATIONS, apply_perturbations, fused
+from robustlab.wrappers import (
+    PERTURBATIONS,
+    apply_perturbation_groups,
+    apply_perturbations,
+    fused,
+)
 from tests.conformance.cases import CASES
 from tests.wrappers.test_kernel_compiled import _assert_same
 
@@ -35,6 +40,15 @@ DRIFT = (
     },
 )
 SINE = {"schedule": "sine", "mean": 1.0, "amplitude": 0.4, "period": 0.1, "phase": 0.3}
+ACTION_NOISE = ("action_noise", {"std": 4.0})
+PUSH = ("push", {"force": 15.0, "rate": 8.0, "duration": 0.04})
+FORCE_DRIFT = ("drift", {"parameters": {"force_max": {**RAMP, "end": 0.5}}})
+
+
+class Groups(list):
+    """Stacks of the same layers for groups of slots (``N / len(self)`` slots each)."""
+
+
 FUSABLE = {
     "sine_drift": [("drift", {"parameters": {"pole_half_length": SINE, "cart_mass": RAMP}})],
     "noise": [NOISE_ALL],
@@ -46,6 +60,22 @@ FUSABLE = {
     "drift+delay+noise": [DRIFT, JITTER, NOISE_ALL],
     "delay+noise": [DELAY, NOISE],
     "benchmark": [NOISE_ALL, DELAY, ("drift", {"parameters": {"pole_half_length": RAMP}})],
+    "action_noise": [ACTION_NOISE],
+    "push": [PUSH],
+    "push_fixed_times": [("push", {"force": 8.0, "times": [0.02, 0.1], "direction": "left"})],
+    # slot groups, as a search round runs its probes: each probe's own layer at its level and
+    # the other searches' layers at their nominal (action noise at std 0 passes actions down)
+    "search_padding": Groups(
+        [
+            [NOISE_ALL, ("action_noise", {"std": 0.0}), ("push", {"force": 0.0})],
+            [("sensor_noise", {"std": 0.0}), ACTION_NOISE, ("push", {"force": 0.0})],
+            [("sensor_noise", {"std": 0.0}), ("action_noise", {"std": 0.0}), PUSH],
+        ]
+    ),
+    # force_max drifts: action noise reads it after the drift below it has written this step's
+    # value, and before a drift above it does
+    "force_drift+action_noise": [FORCE_DRIFT, ACTION_NOISE, NOISE_ALL],
+    "action_noise+force_drift": [ACTION_NOISE, PUSH, FORCE_DRIFT, JITTER],
 }
 
 
@@ -54,6 +84,8 @@ def _make(stack, discrete: bool = False):
     envs = gym.make_vec(
         env_id, num_envs=N, vectorization_mode="vector_entry_point", max_episode_steps=MAX_STEPS
     )
+    if isinstance(stack, Groups):
+        return apply_perturbation_groups(envs, list(stack), N // len(stack))
     return apply_perturbations(envs, stack)
 
 
@@ -163,7 +195,9 @@ def test_a_masked_reset_after_fused_steps_equals_the_unfused_one():
         )
 
 
-@pytest.mark.parametrize("case", sorted(set(CASES) - {"bare", "sensor_noise", "obs_delay"}))
+@pytest.mark.parametrize(
+    "case", sorted(set(CASES) - {"bare", "sensor_noise", "obs_delay", "action_noise", "push"})
+)
 def test_stacks_without_a_compiled_stage_fall_back_to_their_wrappers(case):
     stack = CASES[case] + [NOISE]  # a fusable layer on top changes nothing
     envs = _make(stack)
@@ -173,7 +207,7 @@ def test_stacks_without_a_compiled_stage_fall_back_to_their_wrappers(case):
 
 
 def test_every_registry_perturbation_is_fused_or_falls_back():
-    fusable = {"sensor_noise", "obs_delay", "drift"}
+    fusable = {"sensor_noise", "obs_delay", "drift", "action_noise", "push"}
     assert fusable <= set(PERTURBATIONS)
     # drift fuses only with schedules that stay valid (CASES' drift ramps to an invalid length)
     for name in PERTURBATIONS:
@@ -186,16 +220,21 @@ def test_every_registry_perturbation_is_fused_or_falls_back():
 
 
 def test_the_layers_and_the_fused_step_run_one_implementation():
-    from robustlab.wrappers import latency, plant, sensor
+    from robustlab.wrappers import actuator, disturbance, latency, plant, sensor
 
     assert fused.add_noise is sensor.add_noise
     assert fused.delay_rows is latency.delay_rows
     assert fused.schedule_value is plant.schedule_value
+    assert fused.add_action_noise is actuator.add_action_noise
+    assert fused.push_forces is disturbance.push_forces
     # and the uncompiled fused step calls the stages' own uncompiled twins
     plain = fused.PLAIN.after_physics.__globals__
     assert plain["add_noise"] is sensor.PLAIN.add_noise
     assert plain["delay_rows"] is latency.PLAIN.delay_rows
-    assert fused.PLAIN.before_physics.__globals__["schedule_value"] is plant.PLAIN.schedule_value
+    before = fused.PLAIN.before_physics.__globals__
+    assert before["schedule_value"] is plant.PLAIN.schedule_value
+    assert before["add_action_noise"] is actuator.PLAIN.add_action_noise
+    assert before["push_forces"] is disturbance.PLAIN.push_forces
 
 
 def test_a_changed_dependency_empties_the_stale_disk_cache(monkeypatch):
