@@ -1,7 +1,10 @@
 """Breaking-point search against the batched grid that gives the same brackets (issue 14 item 7).
 
-Every agent × design seed (LQR and LQG, one design each) is searched on three float factors (sensor
-noise std, action noise std, push force) over the lattice of the range at resolution range / 100.
+Every agent × seed of ``studies/limits.toml``'s kind is searched on three float factors (sensor
+noise std, action noise std, push force) over the lattice of the range at resolution range / 100:
+LQR and LQG (one design each) and ``--learned-seeds`` seeds of a learned agent of
+``studies/limits.toml`` (``--learned-agent``, default REINFORCE, trained with the study's agent
+table, ``stop_at`` included, before the timing; each seed's nominal success is printed).
 ``search``: robustlab's engine as ``robustlab run`` runs ``[[searches]]`` in one task (this
 benchmark runs in one process, as a run on one worker): the three searches in lockstep
 (:func:`robustlab.search.search_in_lockstep`, ``points_per_round`` levels a round), round ``r`` of
@@ -12,9 +15,15 @@ leave a slot exactly as it is; action noise at std 0 passes the action down unto
 all 101 levels of the lattice, evaluated as the runner evaluates a sweep (one task per policy and
 sweep, its levels side by side, ``max_batch`` slots at a time; the runner batches no levels across
 sweeps or policies), its brackets read by the same bracket function. Both run in this process, timed
-alternately; the brackets must agree (``same_brackets``) for the row to count. Rates are brackets
-per minute; the ratio is the grid's wall time over the search's. Results are not written to disk by
-either.
+alternately; the brackets (``holds``, ``breaks``) must agree (``same_brackets``) for the row to
+count. Where the grid also sees a level beyond ``breaks`` that holds again (``non_monotone``),
+which a search that does not probe there cannot see, the row lists it under
+``status_differences``. Rates are brackets per minute; the ratio is the grid's wall time over the
+search's. Results are not written to disk by either.
+
+A second row, ``breaking_point_search (classical only)``, times LQR and LQG alone (no goal): two
+policies whose ``act`` costs little per slot, so the per-step Python of the env, the rollout and
+the policies weighs most there.
 """
 
 from __future__ import annotations
@@ -22,10 +31,13 @@ from __future__ import annotations
 import argparse
 import time
 from functools import partial
+from pathlib import Path
 
+import gymnasium as gym
 import pandas as pd
 
 import robustlab  # noqa: F401
+from benchmarks.competent_seed import agent_table
 from benchmarks.harness import compare, emit, machine_info, result
 from robustlab.search import bracket_sides, search_in_lockstep, search_rounds
 from robustlab.search.bisection import SPLITS
@@ -35,6 +47,8 @@ from robustlab.study.searches import lockstep_batches, padding_layer
 from robustlab.study.spec import EnvSpec
 
 ENV = EnvSpec(id="robustlab/ContinuousCartPole-v1")
+LIMITS = Path(__file__).resolve().parents[1] / "studies" / "limits.toml"
+"""The study whose learned agent tables the benchmark trains."""
 STEPS = 100
 """Lattice intervals per range: the resolution is range / 100, as the issue asks."""
 THRESHOLD = 0.5
@@ -154,6 +168,40 @@ def _level(value) -> int | None:
     return None if pd.isna(value) else int(value)
 
 
+def learned_policies(agent: str, seeds: int, study: Path = LIMITS) -> tuple[dict, list[dict]]:
+    """``{"agent/seed": policy}`` for seeds 0 … ``seeds − 1`` of ``study``'s agent table
+    ``agent`` (trained as the study trains it, ``stop_at`` included), and each seed's nominal
+    check (steps used, success over the 100 evaluation episodes)."""
+    from robustlab.agents.competence import run_check
+    from robustlab.agents.registry import ALGORITHMS
+
+    if seeds <= 0:
+        return {}, []
+    algo, settings, eval_seed = agent_table(study, agent)
+    algorithm = ALGORITHMS[algo]
+    config = algorithm.make_config(settings)
+    nominal = partial(gym.make_vec, ENV.id, vectorization_mode="vector_entry_point")
+    order = list(range(seeds))
+    if algorithm.lockstep:
+        results = algorithm.train_many(
+            [config] * seeds, None, order, env_id=ENV.id, check_envs=nominal
+        )
+    else:
+        results = [
+            algorithm.train(config, None, seed, env_id=ENV.id, check_envs=nominal) for seed in order
+        ]
+    policies, checks = {}, []
+    episodes = [eval_seed + i for i in range(100)]
+    for seed, trained in zip(order, results, strict=True):
+        check = run_check(trained.policy, nominal, episodes)
+        policies[f"{agent}/{seed}"] = trained.policy
+        checks.append(
+            {"agent": agent, "seed": seed, "train_steps": int(trained.train_steps),
+             "nominal_success": check.success}
+        )  # fmt: skip
+    return policies, checks
+
+
 def classical_policies() -> dict:
     """LQR and LQG designed on the nominal model (deterministic in the seed: one design each)."""
     from robustlab.agents import ALGORITHMS
@@ -163,6 +211,68 @@ def classical_policies() -> dict:
         entry = ALGORITHMS[algo]
         out[algo] = entry.train(entry.make_config({}), None, seed=0, env_id=ENV.id).policy
     return out
+
+
+def timed_row(
+    name: str, policies: dict, searches, episodes: int, args, repeats: int, warmup: int,
+    goal: float | None, **extra,
+) -> dict:  # fmt: skip
+    """One row: the search and the grid of ``policies``, timed alternately."""
+    found: dict[str, dict] = {}
+
+    def timed(which, fn):
+        def work() -> int:
+            found[which] = fn()
+            return 60 * len(found[which])  # brackets a minute, once divided by the seconds
+
+        return work
+
+    start = time.perf_counter()
+    ours, base = compare(
+        timed(
+            "search",
+            lambda: search_brackets(policies, searches, episodes, args.points, args.split),
+        ),
+        timed("grid", lambda: grid_brackets(policies, searches, episodes)),
+        repeats,
+        warmup=warmup,
+    )
+    search, grid = found["search"], found["grid"]
+    same = {k: v[:2] for k, v in search.items()} == {k: v[:2] for k, v in grid.items()}
+    differences = [
+        dict(agent=a, search=s, search_status=search[a, s][2], grid_status=grid[a, s][2])
+        for (a, s) in search
+        if (a, s) in grid and search[a, s][2] != grid[a, s][2]
+    ]
+    row = result(
+        name,
+        ours,
+        base,
+        5.0 if goal is None else goal,
+        "brackets/min",
+        search_s=round(60 * len(search) / ours, 2),
+        grid_s=round(60 * len(grid) / base, 2),
+        same_brackets=same,
+        status_differences=differences,
+        brackets=[
+            dict(agent=a, search=s, holds=h, breaks=b, status=st, probes=n, rounds=r)
+            for (a, s), (h, b, st, n, r) in search.items()
+        ],
+        search_rounds=max(r for *_, r in search.values()),
+        probes=sum(n for *_, n, _ in search.values()),
+        grid_levels=STEPS + 1,
+        episodes=episodes,
+        points_per_round=args.points,
+        split=args.split,
+        policies=list(policies),
+        wall_s=round(time.perf_counter() - start, 1),
+        **extra,
+    )
+    if goal is None:
+        row["goal"], row["met"] = None, None
+    else:
+        row["met"] = bool(row["met"] and same)
+    return row
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -180,56 +290,37 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument(
         "--split", choices=SPLITS, default="even", help="how rounds split a bracket (default even)"
     )
+    parser.add_argument(
+        "--learned-agent",
+        default="reinforce",
+        help="the agent table of studies/limits.toml to train seeds of (default reinforce)",
+    )
+    parser.add_argument(
+        "--learned-seeds",
+        type=int,
+        default=3,
+        help="seeds of the learned agent (default 3; 0: LQR and LQG only)",
+    )
     args = parser.parse_args(argv)
     episodes = 10 if args.quick else args.episodes
     searches = list(FACTORS)[:1] if args.quick else list(FACTORS)
-    repeats = 1 if args.quick else 3
-    policies = classical_policies()
-    found: dict[str, dict] = {}
-
-    def timed(name, fn):
-        def work() -> int:
-            found[name] = fn()
-            return 60 * len(found[name])  # brackets a minute, once divided by the seconds
-
-        return work
-
-    start = time.perf_counter()
-    ours, base = compare(
-        timed(
-            "search",
-            lambda: search_brackets(policies, searches, episodes, args.points, args.split),
-        ),
-        timed("grid", lambda: grid_brackets(policies, searches, episodes)),
-        repeats,
-        warmup=0 if args.quick else 1,
-    )
-    same = {k: v[:3] for k, v in found["search"].items()} == {
-        k: v[:3] for k, v in found["grid"].items()
-    }
-    row = result(
-        "breaking_point_search",
-        ours,
-        base,
-        5.0,
-        "brackets/min",
-        search_s=round(60 * len(found["search"]) / ours, 2),
-        grid_s=round(60 * len(found["grid"]) / base, 2),
-        same_brackets=same,
-        brackets=[
-            dict(agent=a, search=s, holds=h, breaks=b, status=st, probes=n, rounds=r)
-            for (a, s), (h, b, st, n, r) in found["search"].items()
-        ],
-        search_rounds=max(r for *_, r in found["search"].values()),
-        grid_levels=STEPS + 1,
-        episodes=episodes,
-        points_per_round=args.points,
-        split=args.split,
-        policies=list(policies),
-        wall_s=round(time.perf_counter() - start, 1),
-    )
-    row["met"] = bool(row["met"] and same)
-    return [emit(row)]
+    repeats, warmup = (1, 0) if args.quick else (3, 1)
+    seeds = 0 if args.quick else args.learned_seeds
+    classical = classical_policies()
+    learned, checks = learned_policies(args.learned_agent, seeds)
+    everyone = {**classical, **learned}
+    row = timed_row(
+        "breaking_point_search", everyone, searches, episodes, args, repeats, warmup, 5.0,
+        learned_seeds=checks,
+    )  # fmt: skip
+    rows = [emit(row)]
+    if learned:
+        row = timed_row(
+            "breaking_point_search (classical only)", classical, searches, episodes, args,
+            repeats, warmup, None,
+        )  # fmt: skip
+        rows.append(emit(row))
+    return rows
 
 
 if __name__ == "__main__":
