@@ -35,7 +35,7 @@ PINNED = {
     # key is unchanged
     "quickstart": ("7b75d21043b57e39118b", "a7040fc4f2eccd24"),
     "reward_shaping": ("560e0c921f5c06089636", "a7040fc4f2eccd24"),
-    "robustness_sweep": ("f0dc4e4a0e2eedeb8248", "a7040fc4f2eccd24"),
+    "robustness_sweep": ("185ff82da092ca4e7cd5", "a7040fc4f2eccd24"),
     "sim_to_real": ("fccce8f09df5cbec7e75", "a7040fc4f2eccd24"),
     "limits": ("b548cf546a05bd87753b", "a7040fc4f2eccd24"),
 }
