@@ -33,11 +33,10 @@ import time
 from functools import partial
 from pathlib import Path
 
-import gymnasium as gym
 import pandas as pd
 
 import robustlab  # noqa: F401
-from benchmarks.competent_seed import agent_table
+from benchmarks.competent_seed import EVAL_EPISODES, agent_table, nominal_envs, trained_seeds
 from benchmarks.harness import compare, emit, machine_info, result
 from robustlab.search import bracket_sides, search_in_lockstep, search_rounds
 from robustlab.search.bisection import SPLITS
@@ -170,29 +169,18 @@ def _level(value) -> int | None:
 
 def learned_policies(agent: str, seeds: int, study: Path = LIMITS) -> tuple[dict, list[dict]]:
     """``{"agent/seed": policy}`` for seeds 0 … ``seeds − 1`` of ``study``'s agent table
-    ``agent`` (trained as the study trains it, ``stop_at`` included), and each seed's nominal
-    check (steps used, success over the 100 evaluation episodes)."""
+    ``agent`` (trained as the study trains it, ``stop_at`` included:
+    :func:`benchmarks.competent_seed.trained_seeds`), and each seed's nominal check (steps
+    used, success over the evaluation episodes)."""
     from robustlab.agents.competence import run_check
-    from robustlab.agents.registry import ALGORITHMS
 
     if seeds <= 0:
         return {}, []
     algo, settings, eval_seed = agent_table(study, agent)
-    algorithm = ALGORITHMS[algo]
-    config = algorithm.make_config(settings)
-    nominal = partial(gym.make_vec, ENV.id, vectorization_mode="vector_entry_point")
-    order = list(range(seeds))
-    if algorithm.lockstep:
-        results = algorithm.train_many(
-            [config] * seeds, None, order, env_id=ENV.id, check_envs=nominal
-        )
-    else:
-        results = [
-            algorithm.train(config, None, seed, env_id=ENV.id, check_envs=nominal) for seed in order
-        ]
+    nominal = nominal_envs()
+    episodes = [eval_seed + i for i in range(EVAL_EPISODES)]
     policies, checks = {}, []
-    episodes = [eval_seed + i for i in range(100)]
-    for seed, trained in zip(order, results, strict=True):
+    for seed, trained, _ in trained_seeds(algo, settings, range(seeds)):
         check = run_check(trained.policy, nominal, episodes)
         policies[f"{agent}/{seed}"] = trained.policy
         checks.append(

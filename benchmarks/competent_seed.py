@@ -24,7 +24,7 @@ import argparse
 import json
 import time
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -58,22 +58,46 @@ def agent_table(study: Path, agent: str) -> tuple[str, dict[str, Any], int]:
     raise SystemExit(f"{study}: no agent named {agent!r}")
 
 
-def run_seeds(
-    algo: str, settings: dict[str, Any], seeds: Sequence[int], eval_seed: int
-) -> list[dict[str, Any]]:
-    """Train ``seeds`` as a study would and test each on the nominal plant: steps used, CPU
-    seconds, nominal success.
+def nominal_envs() -> Any:
+    """A factory of batched nominal cart-poles (``num_envs`` as its argument)."""
+    return partial(gym.make_vec, ENV_ID, vectorization_mode="vector_entry_point")
+
+
+def trained_seeds(
+    algo: str, settings: dict[str, Any], seeds: Sequence[int]
+) -> Iterator[tuple[int, Any, float]]:
+    """``(seed, training result, CPU seconds)`` for each of ``seeds``, trained as a study
+    would (``stop_at`` checks on the nominal plant included), each as it finishes.
 
     Seeds train one after the other, each timed on its own; an algorithm that trains in
     lockstep (REINFORCE) trains them all in one call, as a study's task does, and each seed is
     given an equal share of that call's CPU time."""
     algorithm = ALGORITHMS[algo]
     config = algorithm.make_config(settings)
-    nominal = partial(gym.make_vec, ENV_ID, vectorization_mode="vector_entry_point")
+    nominal = nominal_envs()
+    if algorithm.lockstep:
+        start = time.process_time()
+        results = algorithm.train_many(
+            [config] * len(seeds), None, list(seeds), env_id=ENV_ID, check_envs=nominal
+        )
+        share = (time.process_time() - start) / len(seeds)
+        yield from ((seed, result, share) for seed, result in zip(seeds, results, strict=True))
+        return
+    for seed in seeds:
+        start = time.process_time()
+        result = algorithm.train(config, None, seed, env_id=ENV_ID, check_envs=nominal)
+        yield seed, result, time.process_time() - start
+
+
+def run_seeds(
+    algo: str, settings: dict[str, Any], seeds: Sequence[int], eval_seed: int
+) -> list[dict[str, Any]]:
+    """Train ``seeds`` as a study would (:func:`trained_seeds`) and test each on the nominal
+    plant: steps used, CPU seconds, nominal success."""
+    nominal = nominal_envs()
     episodes = [eval_seed + i for i in range(EVAL_EPISODES)]
     rows: list[dict[str, Any]] = []
-
-    def record(seed: int, result: Any, cpu: float) -> None:
+    for seed, result, cpu in trained_seeds(algo, settings, seeds):
         check = run_check(result.policy, nominal, episodes)
         rows.append(
             {
@@ -87,20 +111,6 @@ def run_seeds(
             }
         )
         print(json.dumps({"progress": algo, **rows[-1]}), flush=True)
-
-    if algorithm.lockstep:
-        start = time.process_time()
-        results = algorithm.train_many(
-            [config] * len(seeds), None, list(seeds), env_id=ENV_ID, check_envs=nominal
-        )
-        share = (time.process_time() - start) / len(seeds)
-        for seed, result in zip(seeds, results, strict=True):
-            record(seed, result, share)
-        return rows
-    for seed in seeds:
-        start = time.process_time()
-        result = algorithm.train(config, None, seed, env_id=ENV_ID, check_envs=nominal)
-        record(seed, result, time.process_time() - start)
     return rows
 
 

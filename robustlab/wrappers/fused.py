@@ -233,13 +233,12 @@ def before_physics(
         push = arguments[-1]
         for i in range(n):  # what the layer's own step sets, and puts back after the physics
             applied[i] = external[i] + push[i] if pushed else external[i]
-        if any_resetting:
+        if any_resetting:  # the layer's reset (their push is already 0: they did not step)
             restart_keys(resetting, arguments[0], arguments[1])
             remaining = arguments[9]
             for i in range(n):
                 if resetting[i]:
                     remaining[i] = 0
-                    push[i] = 0.0
     return 0
 
 
