@@ -13,6 +13,14 @@ SB3 discards it (it is neither stored nor trained on, and not in the curve), so 
 model is the model a run capped at ``train_steps`` steps would end with. The check neither
 steps the training envs nor draws from any generator (deterministic actions on their own envs),
 so up to the stop a run with ``stop_at`` trains exactly as one without.
+
+**Optimizer steps** are torch's multi-tensor (``foreach``) form where the config leaves the
+choice to torch (:func:`foreach_optimizer_steps`). On the CPU torch picks the per-tensor loop;
+the multi-tensor form runs the same operations on each tensor and gives the same bits
+(``tests/agents/sb3/test_train.py`` trains PPO and SAC both ways and compares every weight),
+so models trained before it are still what a run trains now. Measured on this machine
+(2-core AMD EPYC, one torch thread, SAC at ``[64, 64]``, batch 256): the actor's and critic's
+Adam steps take 617–674 µs in all instead of 872–880, out of 6.3 ms per gradient step.
 """
 
 from __future__ import annotations
@@ -152,6 +160,7 @@ def train_sb3(
                 policy_kwargs=_policy_kwargs(config.policy_kwargs),
                 **config.hyperparams,
             )
+            foreach_optimizer_steps(model)
             if callback.check is not None:
                 checked.model = model
             model.learn(total_timesteps=config.timesteps, callback=callback)
@@ -166,6 +175,27 @@ def train_sb3(
         training = training_record(train_steps, stopped, callback.checks)
     policy = Sb3Policy(model, config.algo, config.saved_fields(), training=training)
     return TrainResult(policy, curve, train_steps, stopped, tuple(callback.checks))
+
+
+def foreach_optimizer_steps(model: Any) -> int:
+    """Give every torch optimizer of the SB3 ``model`` the multi-tensor (``foreach``) step
+    wherever its parameter group leaves ``foreach`` to torch (None) and is not ``fused``;
+    returns the number of groups changed. Same operations per tensor, same bits (see the
+    module docstring); an ``optimizer_kwargs`` that sets ``foreach`` or ``fused`` is kept."""
+    holders = [model, *model.policy.modules()]
+    optimizers = {
+        id(value): value
+        for holder in holders
+        for value in vars(holder).values()
+        if isinstance(value, torch.optim.Optimizer)
+    }
+    changed = 0
+    for optimizer in optimizers.values():
+        for group in optimizer.param_groups:
+            if "foreach" in group and group["foreach"] is None and not group.get("fused"):
+                group["foreach"] = True
+                changed += 1
+    return changed
 
 
 def _check_envs(check_envs: MakeEnvs | None, env_id: str | None) -> MakeEnvs:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from robustlab.agents.sb3 import train as train_module
 from robustlab.agents.sb3.config import ACTIVATION_NAMES, PpoConfig
 from robustlab.agents.sb3.train import ACTIVATIONS, _policy_kwargs, train_sb3
 from robustlab.envs import CartPoleVectorEnv
@@ -61,6 +62,39 @@ def test_same_seed_same_model_and_global_generators_untouched():
     assert random.getstate() == states[0]
     np.testing.assert_array_equal(np.random.get_state()[1], states[1])  # noqa: NPY002
     assert torch.equal(torch.get_rng_state(), states[2])
+
+
+@pytest.mark.parametrize(
+    ("algo", "table"),
+    [
+        ("ppo", {"timesteps": 512, "hyperparams": {"n_steps": 64, "batch_size": 64}}),
+        ("sac", {"timesteps": 400, "hyperparams": {"learning_starts": 100, "gradient_steps": 2}}),
+    ],
+)
+def test_foreach_optimizer_steps_give_the_same_bits(algo, table, monkeypatch):
+    fast = train(algo, **table).policy.model
+    groups = [g for o in _optimizers(fast) for g in o.param_groups]
+    assert groups and all(g["foreach"] is True for g in groups)
+    monkeypatch.setattr(train_module, "foreach_optimizer_steps", lambda model: 0)
+    loop = train(algo, **table).policy.model
+    assert all(g["foreach"] is None for o in _optimizers(loop) for g in o.param_groups)
+    a, b = fast.policy.state_dict(), loop.policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    if algo == "sac":
+        assert torch.equal(fast.log_ent_coef, loop.log_ent_coef)
+
+
+def test_foreach_keeps_a_choice_the_config_made():
+    table = {"timesteps": 64, "hyperparams": {"n_steps": 64, "batch_size": 64}}
+    kept = train("ppo", **table, policy_kwargs={"optimizer_kwargs": {"foreach": False}})
+    assert [g["foreach"] for g in kept.policy.model.policy.optimizer.param_groups] == [False]
+
+
+def _optimizers(model):
+    found = [model.ent_coef_optimizer] if getattr(model, "ent_coef_optimizer", None) else []
+    if hasattr(model, "actor"):
+        return [*found, model.actor.optimizer, model.critic.optimizer]
+    return [model.policy.optimizer]
 
 
 def test_every_activation_name_has_its_torch_class():
