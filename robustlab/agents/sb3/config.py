@@ -86,9 +86,9 @@ MEASURED_TRAIN_RATES: tuple[tuple[dict[str, Any], float, str], ...] = (
             "policy_kwargs": {},
             "hyperparams": {"n_steps": 64, "batch_size": 128, "learning_rate": 0.001},
         },
-        3_520,
-        "benchmarks/competent_seed, the sweep's PPO: 10 seeds, 163k steps in 46.4 s of process "
-        "CPU (one core, one torch thread, stop_at checks included)",
+        2_410,
+        "benchmarks/competent_seed, the sweep's PPO: 10 seeds, 157k steps in 65.2 s of process "
+        "CPU (one core, one torch thread, stop_at checks included; 2-core AMD EPYC, 2026-12-23)",
     ),
     (
         {
@@ -104,9 +104,9 @@ MEASURED_TRAIN_RATES: tuple[tuple[dict[str, Any], float, str], ...] = (
                 "gradient_steps": 2,
             },
         },
-        399,
-        "benchmarks/competent_seed, the sweep's SAC: 10 seeds, 514k steps in 1289 s of process "
-        "CPU (one core, one torch thread, stop_at checks included)",
+        268,
+        "benchmarks/competent_seed, the sweep's SAC: 10 seeds, 522k steps in 1951 s of process "
+        "CPU (one core, one torch thread, stop_at checks included; 2-core AMD EPYC, 2026-12-24)",
     ),
 )
 """Training speeds measured for exact settings, ``(settings, env-steps/s of one worker,
