@@ -177,11 +177,11 @@ def train_sb3(
     return TrainResult(policy, curve, train_steps, stopped, tuple(callback.checks))
 
 
-def foreach_optimizer_steps(model: Any) -> int:
+def foreach_optimizer_steps(model: Any) -> None:
     """Give every torch optimizer of the SB3 ``model`` the multi-tensor (``foreach``) step
-    wherever its parameter group leaves ``foreach`` to torch (None) and is not ``fused``;
-    returns the number of groups changed. Same operations per tensor, same bits (see the
-    module docstring); an ``optimizer_kwargs`` that sets ``foreach`` or ``fused`` is kept."""
+    wherever its parameter group leaves ``foreach`` to torch (None) and is not ``fused``.
+    Same operations per tensor, same bits (see the module docstring); an ``optimizer_kwargs``
+    that sets ``foreach`` or ``fused`` is kept."""
     holders = [model, *model.policy.modules()]
     optimizers = {
         id(value): value
@@ -189,13 +189,10 @@ def foreach_optimizer_steps(model: Any) -> int:
         for value in vars(holder).values()
         if isinstance(value, torch.optim.Optimizer)
     }
-    changed = 0
     for optimizer in optimizers.values():
         for group in optimizer.param_groups:
             if "foreach" in group and group["foreach"] is None and not group.get("fused"):
                 group["foreach"] = True
-                changed += 1
-    return changed
 
 
 def _check_envs(check_envs: MakeEnvs | None, env_id: str | None) -> MakeEnvs:

@@ -75,7 +75,7 @@ def test_foreach_optimizer_steps_give_the_same_bits(algo, table, monkeypatch):
     fast = train(algo, **table).policy.model
     groups = [g for o in _optimizers(fast) for g in o.param_groups]
     assert groups and all(g["foreach"] is True for g in groups)
-    monkeypatch.setattr(train_module, "foreach_optimizer_steps", lambda model: 0)
+    monkeypatch.setattr(train_module, "foreach_optimizer_steps", lambda model: None)
     loop = train(algo, **table).policy.model
     assert all(g["foreach"] is None for o in _optimizers(loop) for g in o.param_groups)
     a, b = fast.policy.state_dict(), loop.policy.state_dict()
