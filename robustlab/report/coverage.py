@@ -145,21 +145,21 @@ LAB_SOURCE = "studies/lab_reproduction.toml"
 """The study whose REINFORCE seeds population (b) resamples."""
 LAB_SEEDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "reinforce-b50": (
-        (304.82, 500.0, 430.18, 106.25, 500.0),
-        (35.952, 0.0, 79.3497, 46.4259, 0.0),
+        (477.6, 500.0, 409.97, 461.1, 411.23, 221.46, 500.0, 500.0, 500.0, 377.35),
+        (80.0953, 0.0, 49.3057, 49.8196, 93.2923, 35.4853, 0.0, 0.0, 0.0, 98.8848),
     ),
     "reinforce-b20": (
-        (289.87, 190.07, 153.37, 271.32, 163.27),
-        (26.1567, 78.1889, 24.9406, 39.8248, 41.9797),
+        (213.92, 383.12, 145.26, 181.09, 500.0, 61.28, 492.8, 215.65, 379.9, 113.95),
+        (21.9229, 53.1233, 46.4081, 29.116, 0.0, 11.8491, 50.9543, 26.2299, 72.7034, 17.0501),
     ),
 }
 """Per-seed test means and return standard deviations (ddof 0) of the lab study's REINFORCE
-b = 50 and b = 20, training seeds 0-4 in order, 100 test episodes each (mean action).
+b = 50 and b = 20, training seeds 0-9 in order, 100 test episodes each (mean action).
 
-The shipped ``reports/lab_reproduction/tables`` hold aggregates only, so these come from a rerun
-of those two agents with the study's own settings (seeds, 5000 training episodes, evaluation):
-it reproduces the shipped ``nominal.csv`` exactly (mean 368.25 and 213.58, pooled std 155.54 and
-72.98), which a test checks.
+From the 2026-12-24 run of ``studies/lab_reproduction.toml`` (its nominal episodes in
+``runs/lab_reproduction/episodes.parquet``). The means are the per-seed ``nominal_return`` of the
+shipped ``reports/lab_reproduction/tables/competence.csv``, which a test checks; the standard
+deviations are not in a shipped table.
 """
 
 
@@ -345,7 +345,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     for name, population in default_populations().items():
         print(f"({name}) {population.description}; true mean {population.true_mean:.4g}")
     print(format_coverage(table))
-    chosen = choose_method(table)
+    try:
+        chosen = choose_method(table)
+    except ValueError as err:  # a small simulation can leave every method short
+        print(f"chosen: none ({err}; {args.studies} studies per row: try more --studies)")
+        return
     print(f"chosen: {chosen} ({METHOD_TEXT[chosen]})")
 
 

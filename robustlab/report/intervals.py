@@ -205,7 +205,7 @@ def label_codes(means: npt.ArrayLike, min_seeds: int = MIN_SEEDS) -> npt.NDArray
 
     In this order: :data:`LABEL_ALL_EQUAL` when every seed has the same mean (an interval would
     have zero width); :data:`LABEL_FEW_SEEDS` below ``min_seeds`` seeds (at 3 seeds the
-    bootstraps cover 71-75% and the t-interval 81-84% of the lab populations, and where it does
+    bootstraps cover 70-73% and the t-interval 84-88% of the lab populations, and where it does
     cover 94%, normal data, it is 2.6 times as wide as the seed range: :func:`coverage_table`);
     :data:`LABEL_MIXTURE` when at least half of the seeds share one value exactly and the rest do
     not: a ceiling or floor (every episode at 500, a success rate of 100%) next to seeds that

@@ -12,7 +12,7 @@ import pytest
 from robustlab.report import coverage as cov
 from robustlab.report.intervals import CHOSEN_METHOD, MIN_COVERAGE, MIN_SEEDS
 
-NOMINAL_CSV = Path(__file__).parents[2] / "reports" / "lab_reproduction" / "tables" / "nominal.csv"
+LAB_TABLES = Path(__file__).parents[2] / "reports" / "lab_reproduction" / "tables"
 
 
 def rng(seed: int = 0) -> np.random.Generator:
@@ -39,15 +39,18 @@ def test_the_failure_mixture_reaches_500_or_fails():
 
 
 def test_the_lab_populations_are_the_lab_studys_seeds():
-    # the per-seed numbers reproduce the shipped table's aggregates of the same agents and seeds
-    shipped = pd.read_csv(NOMINAL_CSV).set_index("agent")
+    # the per-seed means are the shipped study's, seed by seed, and their mean is its mean
+    competence = pd.read_csv(LAB_TABLES / "competence.csv")
+    reproduction = pd.read_csv(LAB_TABLES / "reproduction.csv").set_index("agent")
     assert set(cov.LAB_SEEDS) == {"reinforce-b50", "reinforce-b20"}
     for agent, (means, sds) in cov.LAB_SEEDS.items():
-        m, s = np.asarray(means), np.asarray(sds)
-        assert m.size == shipped.loc[agent, "n_seeds"] == 5
-        assert m.mean() == pytest.approx(shipped.loc[agent, "mean"], abs=0.01)
-        pooled_sd = np.sqrt((s**2).mean() + m.var())  # equal episodes per seed, ddof 0
-        assert pooled_sd == pytest.approx(shipped.loc[agent, "std"], abs=0.01)
+        shipped = competence[competence["agent"] == agent].sort_values("train_seed")
+        assert shipped["train_seed"].tolist() == list(range(10))
+        assert (shipped["n_episodes"] == 100).all()
+        assert means == pytest.approx(shipped["nominal_return"].tolist(), abs=0.005)
+        assert np.mean(means) == pytest.approx(reproduction.loc[agent, "mean"], abs=0.005)
+        # a seed has no episode spread exactly where every episode reached the 500 steps
+        assert [sd == 0 for sd in sds] == [m == 500.0 for m in means]
 
 
 def test_empirical_population_checks_its_lengths():
@@ -69,14 +72,15 @@ def check_coverage(table: pd.DataFrame) -> None:
     # replaces it), keeps 93% at 10 seeds for (a) and both lab populations
     for population in ("a", "b50", "b20"):
         assert chosen.loc[(population, 10), "coverage_printed"] >= MIN_COVERAGE, population
-    # b = 50 has two of its five seeds at exactly 500, so a third of its 10-seed studies tie at
-    # the ceiling; there the t-interval alone undercovers (about 92.8% over all studies), and
-    # the labelled studies print the seed range instead, which covers
+    # b = 50 has four of its ten seeds at exactly 500, so in about 37% of its 10-seed studies
+    # half the seeds or more tie at the ceiling; there the t-interval alone undercovers (about
+    # 89% over all studies), and the labelled studies print the seed range instead, which covers
     assert chosen.loc[("b50", 10), "labelled"] > 0.3
-    assert chosen.loc[("b50", 10), "coverage"] < chosen.loc[("b50", 10), "coverage_printed"]
-    for population in ("a", "b20"):  # nothing labelled there: printed is the interval
-        row = chosen.loc[(population, 10)]
-        assert row["coverage"] == row["coverage_printed"] >= MIN_COVERAGE, population
+    assert chosen.loc[("b50", 10), "coverage"] < MIN_COVERAGE
+    # b = 20 has one seed at 500: a study ties at the ceiling only where half its draws are it
+    assert chosen.loc[("b20", 10), "labelled"] < 0.01
+    a = chosen.loc[("a", 10)]  # nothing labelled there: printed is the interval
+    assert a["labelled"] == 0 and a["coverage"] == a["coverage_printed"] >= MIN_COVERAGE
     # (c): no interval knows about failures a study did not see (coverage about 1 - 0.9^n);
     # the labels take over
     c = table[table["population"] == "c"].set_index(["method", "n_seeds"])

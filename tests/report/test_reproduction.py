@@ -10,9 +10,10 @@ from robustlab.report import reproduction as repro
 from robustlab.results import EPISODE_COLUMNS, NOMINAL
 
 LAB_B50 = [304.82, 500.0, 430.18, 106.25, 500.0]
-"""Per-seed test means of the lab study's REINFORCE b = 50 (5 seeds × 100 episodes)."""
+"""Per-seed test means of REINFORCE b = 50 in a 5-seed run of the lab study (5 seeds × 100
+episodes, 2026-12-13, before the run that ships today's ``reports/lab_reproduction``)."""
 LAB_B20 = [289.87, 190.07, 153.37, 271.32, 163.27]
-"""Per-seed test means of the lab study's REINFORCE b = 20."""
+"""Per-seed test means of REINFORCE b = 20 in the same 5-seed run."""
 CARTPOLE = (0.0, 500.0)
 
 
@@ -46,7 +47,7 @@ def _agent(name: str, algo: str, ref: float, **extra) -> dict:
 def test_lab_b50_and_b20_against_the_lab_single_runs_are_uninformative():
     """The lab's REINFORCE b = 50 scored 500 and b = 20 scored 284.85, one run each.
 
-    b = 50: our five seed means (304.82, 500, 430.18, 106.25, 500) have s = 166.7, so the
+    b = 50: five seed means of that run (304.82, 500, 430.18, 106.25, 500) have s = 166.7, so the
     t prediction interval for one new run, 368.25 ± 2.776 · 166.7 · sqrt(1.2) = [-139, 876],
     clipped to the return range, is all of [0, 500]: whatever one run scores lies in it. The
     reference 500 lies inside, and 2 of 5 seeds reach it, but the verdict is "uninformative":
