@@ -68,10 +68,11 @@ def test_same_seed_same_model_and_global_generators_untouched():
     ("algo", "table"),
     [
         ("ppo", {"timesteps": 512, "hyperparams": {"n_steps": 64, "batch_size": 64}}),
-        ("sac", {"timesteps": 400, "hyperparams": {"learning_starts": 100, "gradient_steps": 2}}),
+        ("sac", {"timesteps": 250, "hyperparams": {"learning_starts": 50, "gradient_steps": 2}}),
     ],
 )
 def test_foreach_optimizer_steps_give_the_same_bits(algo, table, monkeypatch):
+    table = {**table, "policy_kwargs": {"net_arch": [32, 32]}}  # small nets: the test's speed
     fast = train(algo, **table).policy.model
     groups = [g for o in _optimizers(fast) for g in o.param_groups]
     assert groups and all(g["foreach"] is True for g in groups)
