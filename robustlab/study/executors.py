@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
@@ -45,8 +47,32 @@ class InlineExecutor:
         pass
 
 
+PARENT_POLL_S = 0.5
+"""How often a pool worker checks that the process that started it is still alive (seconds)."""
+
+
+def _exit_when_orphaned(parent_pid: int, poll_s: float) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(poll_s)
+    os._exit(1)  # the run that owns this worker is gone: its task's result has nowhere to go
+
+
+def init_worker(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """A pool worker's start: one torch thread, and an exit within ``poll_s`` of its parent's
+    death (a killed ``robustlab run`` leaves no worker training on for minutes)."""
+    limit_threads()
+    threading.Thread(
+        target=_exit_when_orphaned, args=(parent_pid, poll_s), name="parent-watch", daemon=True
+    ).start()
+
+
 class LocalExecutor:
-    """A pool of ``workers`` processes (spawned, one torch thread each)."""
+    """A pool of ``workers`` processes (spawned, one torch thread each).
+
+    Workers exit when the process that started them dies (:func:`init_worker`), and an
+    interrupt (Ctrl-C, ``SystemExit``) stops them at once instead of waiting for their tasks:
+    only the unfinished tasks are lost, since every finished one was handed to ``on_done``.
+    """
 
     def __init__(self, workers: int | None = None):
         self.workers = workers or default_workers()
@@ -59,7 +85,8 @@ class LocalExecutor:
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=limit_threads,
+                initializer=init_worker,
+                initargs=(os.getpid(),),
             )
         pending = {self._pool.submit(fn, task): task for task in tasks}
         try:
@@ -68,15 +95,30 @@ class LocalExecutor:
                 for future in finished:
                     task = pending.pop(future)
                     on_done(task, future.result())
-        except BaseException:
+        except BaseException as error:
             for future in pending:
                 future.cancel()
+            if not isinstance(error, Exception):  # an interrupt: stop the running tasks too
+                self.terminate()
             raise
 
     def close(self) -> None:
+        """Wait for running tasks, then stop the workers."""
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
+
+    def terminate(self) -> None:
+        """Stop the workers now, running tasks and all."""
+        if self._pool is None:
+            return
+        processes = list(getattr(self._pool, "_processes", {}).values())
+        for process in processes:
+            process.terminate()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.join(timeout=10)
+        self._pool = None
 
 
 class RayExecutor:

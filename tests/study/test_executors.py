@@ -2,6 +2,9 @@
 
 import operator
 import os
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -50,3 +53,66 @@ def test_make_executor_picks_by_kind_and_names_the_known_ones(monkeypatch):
     assert isinstance(make_executor("local"), InlineExecutor)
     with pytest.raises(ValueError, match=r"^executor: expected 'local' or 'ray', got 'slurm'$"):
         make_executor("slurm")
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its reaper has stopped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _wait_gone(pids, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if not any(_alive(pid) for pid in pids):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+ORPHAN = """
+import threading, time
+from robustlab.study.executors import LocalExecutor
+pool = LocalExecutor(workers=1)
+threading.Thread(target=pool.map, args=(time.sleep, [120], print), daemon=True).start()
+while not getattr(pool._pool, "_processes", None):
+    time.sleep(0.05)
+print(*pool._pool._processes, flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc")
+def test_a_killed_run_leaves_no_worker_behind():
+    process = subprocess.Popen([sys.executable, "-c", ORPHAN], stdout=subprocess.PIPE, text=True)
+    try:
+        workers = [int(pid) for pid in process.stdout.readline().split()]
+        assert workers and all(_alive(pid) for pid in workers), "the worker sleeps in its task"
+        process.kill()
+        process.wait()
+        assert _wait_gone(workers, 10 * executors.PARENT_POLL_S + 5), "orphaned worker lives on"
+    finally:
+        process.kill()
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc")
+def test_an_interrupt_stops_the_running_tasks_at_once():
+    pool = LocalExecutor(workers=2)
+
+    def interrupt(task, result):
+        if task == 0:
+            raise KeyboardInterrupt
+
+    try:
+        pool.map(time.sleep, [0], lambda *_: None)  # start the workers outside the clock
+        workers = list(pool._pool._processes)
+        start = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            pool.map(time.sleep, [120, 0], interrupt)
+        assert time.monotonic() - start < 30, "did not wait for the 120 s task"
+        assert pool._pool is None and _wait_gone(workers, 10)
+    finally:
+        pool.close()
