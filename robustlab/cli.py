@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -25,6 +27,12 @@ _BAD_INPUT = (StudyError, UnsafeNameError, PathEscapeError, ExternalPolicyError,
 """The errors that are bad input: one line, exit status 2."""
 EXIT_FAULT = 1
 """A run stopped by a fault (:class:`RunFault`), or ``verify`` found something to recompute."""
+EXIT_INTERRUPTED = 130
+"""Exit status after Ctrl-C or SIGTERM (128 + SIGINT, the shell's convention)."""
+INTERRUPTED = (
+    "interrupted: every finished cell and trained model is kept, and the same command resumes "
+    "from them"
+)
 
 
 def _common_options() -> argparse.ArgumentParser:
@@ -158,8 +166,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``robustlab`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
-        with _plain_warnings():
+        with _plain_warnings(), _terminate_as_interrupt():
             return _dispatch(args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        return _fail(INTERRUPTED, EXIT_INTERRUPTED)
     except _BAD_INPUT as error:
         if args.debug:
             raise
@@ -207,6 +219,24 @@ def _dispatch(args: argparse.Namespace) -> int:
                 raise
             return _fail(str(error), EXIT_BAD_INPUT)
     return _run(args)
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM (a scheduler's or ``kill``'s stop) ends the command as Ctrl-C does: workers
+    stopped, finished work kept, one line. Only the main thread can take signals."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _fail(message: str, status: int) -> int:

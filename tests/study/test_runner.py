@@ -131,6 +131,69 @@ def test_sigkill_mid_run_then_resume_keeps_finished_cells(tiny_study, tmp_path):
     pd.testing.assert_frame_equal(_episodes(runs / "tiny"), _episodes(reference))
 
 
+def _running(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its reaper has stopped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigterm_mid_run_stops_the_workers_says_so_and_resumes(tiny_study, tmp_path):
+    reference = run_study(
+        tiny_study, runs_root=tmp_path / "ref", reports_root=None, workers=1, quiet=True
+    )
+    runs = tmp_path / "runs"
+    (runs / ".cache").mkdir(parents=True)
+    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "robustlab.cli", "eval", str(tiny_study), "--runs", str(runs),
+         "--quiet", "--workers", "2"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    cells = runs / "tiny" / "cells"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if cells.exists() and len(list(cells.glob("*.parquet"))) >= 3:
+            break
+        time.sleep(0.01)
+    workers = _children(process.pid)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert stderr.strip().splitlines()[-1] == (
+        "robustlab: error: interrupted: every finished cell and trained model is kept, and the "
+        "same command resumes from them"
+    )
+    assert "Traceback" not in stderr
+    assert len(workers) >= 2, "the pool was running (its 2 workers, and a resource tracker)"
+    gone = time.monotonic() + 10
+    while any(_running(pid) for pid in workers) and time.monotonic() < gone:
+        time.sleep(0.05)
+    assert not any(_running(pid) for pid in workers), "workers stopped with the run"
+    finished = len(list(cells.glob("*.parquet")))
+    assert 3 <= finished < 3 * 7, "the signal must land mid-evaluation"
+    run_study(tiny_study, runs_root=runs, reports_root=None, workers=1, quiet=True)
+    pd.testing.assert_frame_equal(_episodes(runs / "tiny"), _episodes(reference))
+
+
 @pytest.mark.ray
 def test_ray_executor_gives_the_same_table_as_the_local_pool(tiny_study, tmp_path):
     pytest.importorskip("ray")
