@@ -10,6 +10,7 @@ import pytest
 
 from robustlab.study import executors
 from robustlab.study.executors import InlineExecutor, LocalExecutor, default_workers, make_executor
+from tests.processes import HAS_PROC, all_stopped, running
 
 
 def _collect(executor, fn, tasks):
@@ -55,24 +56,6 @@ def test_make_executor_picks_by_kind_and_names_the_known_ones(monkeypatch):
         make_executor("slurm")
 
 
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie waiting for its reaper has stopped)."""
-    try:
-        with open(f"/proc/{pid}/stat") as stat:
-            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def _wait_gone(pids, seconds: float) -> bool:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        if not any(_alive(pid) for pid in pids):
-            return True
-        time.sleep(0.05)
-    return False
-
-
 ORPHAN = """
 import threading, time
 from robustlab.study.executors import LocalExecutor
@@ -85,20 +68,20 @@ time.sleep(120)
 """
 
 
-@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc")
+@pytest.mark.skipif(not HAS_PROC, reason="reads /proc")
 def test_a_killed_run_leaves_no_worker_behind():
     process = subprocess.Popen([sys.executable, "-c", ORPHAN], stdout=subprocess.PIPE, text=True)
     try:
         workers = [int(pid) for pid in process.stdout.readline().split()]
-        assert workers and all(_alive(pid) for pid in workers), "the worker sleeps in its task"
+        assert workers and all(running(pid) for pid in workers), "the worker sleeps in its task"
         process.kill()
         process.wait()
-        assert _wait_gone(workers, 10 * executors.PARENT_POLL_S + 5), "orphaned worker lives on"
+        assert all_stopped(workers, 10 * executors.PARENT_POLL_S + 5), "orphaned worker lives on"
     finally:
         process.kill()
 
 
-@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc")
+@pytest.mark.skipif(not HAS_PROC, reason="reads /proc")
 def test_an_interrupt_stops_the_running_tasks_at_once():
     pool = LocalExecutor(workers=2)
 
@@ -113,6 +96,6 @@ def test_an_interrupt_stops_the_running_tasks_at_once():
         with pytest.raises(KeyboardInterrupt):
             pool.map(time.sleep, [120, 0], interrupt)
         assert time.monotonic() - start < 30, "did not wait for the 120 s task"
-        assert pool._pool is None and _wait_gone(workers, 10)
+        assert pool._pool is None and all_stopped(workers, 10)
     finally:
         pool.close()

@@ -15,6 +15,7 @@ from robustlab import run_study
 from robustlab.cli import main
 from robustlab.results import CURVE_COLUMNS, EPISODE_COLUMNS
 from robustlab.study import StudyError
+from tests.processes import HAS_PROC, all_stopped, children
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -131,28 +132,7 @@ def test_sigkill_mid_run_then_resume_keeps_finished_cells(tiny_study, tmp_path):
     pd.testing.assert_frame_equal(_episodes(runs / "tiny"), _episodes(reference))
 
 
-def _running(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie waiting for its reaper has stopped)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def _children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid`` (from /proc)."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z":
-            found.append(int(stat.parent.name))
-    return found
-
-
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.skipif(not HAS_PROC, reason="reads /proc")
 def test_sigterm_mid_run_stops_the_workers_says_so_and_resumes(tiny_study, tmp_path):
     reference = run_study(
         tiny_study, runs_root=tmp_path / "ref", reports_root=None, workers=1, quiet=True
@@ -174,7 +154,7 @@ def test_sigterm_mid_run_stops_the_workers_says_so_and_resumes(tiny_study, tmp_p
         if cells.exists() and len(list(cells.glob("*.parquet"))) >= 3:
             break
         time.sleep(0.01)
-    workers = _children(process.pid)
+    workers = children(process.pid)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130
@@ -184,10 +164,7 @@ def test_sigterm_mid_run_stops_the_workers_says_so_and_resumes(tiny_study, tmp_p
     )
     assert "Traceback" not in stderr
     assert len(workers) >= 2, "the pool was running (its 2 workers, and a resource tracker)"
-    gone = time.monotonic() + 10
-    while any(_running(pid) for pid in workers) and time.monotonic() < gone:
-        time.sleep(0.05)
-    assert not any(_running(pid) for pid in workers), "workers stopped with the run"
+    assert all_stopped(workers, 10), "workers stopped with the run"
     finished = len(list(cells.glob("*.parquet")))
     assert 3 <= finished < 3 * 7, "the signal must land mid-evaluation"
     run_study(tiny_study, runs_root=runs, reports_root=None, workers=1, quiet=True)
