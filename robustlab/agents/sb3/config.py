@@ -104,8 +104,8 @@ MEASURED_TRAIN_RATES: tuple[tuple[dict[str, Any], float, str], ...] = (
                 "gradient_steps": 2,
             },
         },
-        268,
-        "benchmarks/competent_seed, the sweep's SAC: 10 seeds, 522k steps in 1951 s of process "
+        331,
+        "benchmarks/competent_seed, the sweep's SAC: 10 seeds, 522k steps in 1578.5 s of process "
         "CPU (one core, one torch thread, stop_at checks included; 2-core AMD EPYC, 2026-12-24)",
     ),
 )

@@ -21,12 +21,18 @@ the multi-tensor form runs the same operations on each tensor and gives the same
 so models trained before it are still what a run trains now. Measured on this machine
 (2-core AMD EPYC, one torch thread, SAC at ``[64, 64]``, batch 256): the actor's and critic's
 Adam steps take 617–674 µs in all instead of 872–880, out of 6.3 ms per gradient step.
+
+**Two more per-step shortcuts, also bit-identical** (the same test covers them): a policy
+without dropout or normalisation layers skips SB3's train/eval mode switches
+(:func:`skip_mode_switches`), and SAC's target-network update runs as two multi-tensor
+operations (:func:`foreach_target_updates`) instead of a Python loop over tensors.
 """
 
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from functools import partial
 from typing import Any
 
@@ -161,9 +167,11 @@ def train_sb3(
                 **config.hyperparams,
             )
             foreach_optimizer_steps(model)
+            skip_mode_switches(model)
             if callback.check is not None:
                 checked.model = model
-            model.learn(total_timesteps=config.timesteps, callback=callback)
+            with foreach_target_updates():
+                model.learn(total_timesteps=config.timesteps, callback=callback)
     finally:
         torch.set_num_threads(threads)
         venv.close()
@@ -193,6 +201,64 @@ def foreach_optimizer_steps(model: Any) -> None:
         for group in optimizer.param_groups:
             if "foreach" in group and group["foreach"] is None and not group.get("fused"):
                 group["foreach"] = True
+
+
+MODE_DEPENDENT = (
+    torch.nn.modules.dropout._DropoutNd,
+    torch.nn.modules.batchnorm._NormBase,
+    torch.nn.RReLU,
+)
+"""torch's layers that compute differently in training and in evaluation mode."""
+
+
+def skip_mode_switches(model: Any) -> bool:
+    """Make the SB3 policy's ``set_training_mode`` a no-op where no layer depends on the mode.
+
+    SAC switches the mode twice per env step (evaluation to act, training to learn), and each
+    switch walks every module: about 5% of a SAC step at ``[64, 64]``. Without dropout or
+    normalisation layers (:data:`MODE_DEPENDENT`) the mode changes no result. Set on this
+    policy object only; a saved and reloaded policy is SB3's own. Returns whether it was set.
+    """
+    policy = model.policy
+    if any(isinstance(module, MODE_DEPENDENT) for module in policy.modules()):
+        return False
+    policy.set_training_mode = _keep_mode
+    return True
+
+
+def _keep_mode(mode: bool) -> None:
+    """SB3's ``set_training_mode`` for a policy whose layers ignore the mode."""
+
+
+@contextmanager
+def foreach_target_updates() -> Iterator[None]:
+    """SB3 SAC's target-network update (``polyak_update``) as two multi-tensor operations.
+
+    The same scale and add on every tensor, so the same bits (``tests/agents/sb3/
+    test_train.py``); SB3's version loops over the tensors in Python. Swapped into SB3's SAC
+    module for the ``with`` block only.
+    """
+    import stable_baselines3.sac.sac as sac_module
+
+    original = sac_module.polyak_update
+    sac_module.polyak_update = foreach_polyak_update
+    try:
+        yield
+    finally:
+        sac_module.polyak_update = original
+
+
+def foreach_polyak_update(params: Iterable[Any], target_params: Iterable[Any], tau: float) -> None:
+    """``target = (1 - tau) * target + tau * param`` for every pair, in place, as SB3's
+    ``polyak_update`` computes it (scale, then add with ``alpha = tau``)."""
+    with torch.no_grad():
+        sources = [param.data for param in params]
+        targets = [param.data for param in target_params]
+        if len(sources) != len(targets):
+            raise ValueError(f"{len(sources)} parameters for {len(targets)} target parameters")
+        if targets:
+            torch._foreach_mul_(targets, 1 - tau)
+            torch._foreach_add_(targets, sources, alpha=tau)
 
 
 def _check_envs(check_envs: MakeEnvs | None, env_id: str | None) -> MakeEnvs:

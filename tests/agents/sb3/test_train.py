@@ -1,5 +1,6 @@
 """PPO and SAC training through Stable-Baselines3: learning, curves, seeding, global generators."""
 
+import contextlib
 import random
 
 import numpy as np
@@ -71,18 +72,57 @@ def test_same_seed_same_model_and_global_generators_untouched():
         ("sac", {"timesteps": 250, "hyperparams": {"learning_starts": 50, "gradient_steps": 2}}),
     ],
 )
-def test_foreach_optimizer_steps_give_the_same_bits(algo, table, monkeypatch):
+def test_lean_steps_give_the_same_bits(algo, table, monkeypatch):
+    # foreach optimizer steps, no mode switches and (SAC) foreach target updates against SB3's
+    # own loops: every weight, and SAC's entropy coefficient, bit for bit
     table = {**table, "policy_kwargs": {"net_arch": [32, 32]}}  # small nets: the test's speed
+    polyak_calls = []
+    fast_polyak = train_module.foreach_polyak_update
+
+    def counted(*args):
+        polyak_calls.append(args[2])
+        fast_polyak(*args)
+
+    monkeypatch.setattr(train_module, "foreach_polyak_update", counted)
     fast = train(algo, **table).policy.model
     groups = [g for o in _optimizers(fast) for g in o.param_groups]
     assert groups and all(g["foreach"] is True for g in groups)
+    assert vars(fast.policy)["set_training_mode"] is train_module._keep_mode
+    assert bool(polyak_calls) == (algo == "sac"), "SAC's target updates went through it"
     monkeypatch.setattr(train_module, "foreach_optimizer_steps", lambda model: None)
+    monkeypatch.setattr(train_module, "skip_mode_switches", lambda model: False)
+    monkeypatch.setattr(train_module, "foreach_target_updates", contextlib.nullcontext)
     loop = train(algo, **table).policy.model
     assert all(g["foreach"] is None for o in _optimizers(loop) for g in o.param_groups)
+    assert "set_training_mode" not in vars(loop.policy)
     a, b = fast.policy.state_dict(), loop.policy.state_dict()
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     if algo == "sac":
         assert torch.equal(fast.log_ent_coef, loop.log_ent_coef)
+
+
+def test_mode_switches_stay_where_a_layer_depends_on_them():
+    model = train("ppo", timesteps=64, hyperparams={"n_steps": 64, "batch_size": 64}).policy.model
+    model.policy.mlp_extractor.policy_net.append(torch.nn.Dropout(0.1))
+    del model.policy.set_training_mode  # back to SB3's own
+    assert not train_module.skip_mode_switches(model)
+    assert "set_training_mode" not in vars(model.policy)
+    model.policy.set_training_mode(False)
+    assert not model.policy.mlp_extractor.policy_net[-1].training
+
+
+def test_foreach_target_update_checks_its_pairs_and_restores_sb3():
+    import stable_baselines3.sac.sac as sac_module
+
+    original = sac_module.polyak_update
+    with train_module.foreach_target_updates():
+        assert sac_module.polyak_update is train_module.foreach_polyak_update
+    assert sac_module.polyak_update is original
+    with pytest.raises(ValueError, match="^2 parameters for 1 target parameters$"):
+        train_module.foreach_polyak_update([torch.zeros(1)] * 2, [torch.zeros(1)], 0.5)
+    target = [torch.ones(3)]
+    train_module.foreach_polyak_update([torch.zeros(3)], target, 0.25)
+    assert torch.equal(target[0], torch.full((3,), 0.75))
 
 
 def test_foreach_keeps_a_choice_the_config_made():
