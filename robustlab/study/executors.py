@@ -51,18 +51,18 @@ PARENT_POLL_S = 0.5
 """How often a pool worker checks that the process that started it is still alive (seconds)."""
 
 
-def _exit_when_orphaned(parent_pid: int, poll_s: float) -> None:
+def _exit_when_orphaned(parent_pid: int) -> None:
     while os.getppid() == parent_pid:
-        time.sleep(poll_s)
+        time.sleep(PARENT_POLL_S)
     os._exit(1)  # the run that owns this worker is gone: its task's result has nowhere to go
 
 
-def init_worker(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
-    """A pool worker's start: one torch thread, and an exit within ``poll_s`` of its parent's
-    death (a killed ``robustlab run`` leaves no worker training on for minutes)."""
+def init_worker(parent_pid: int) -> None:
+    """A pool worker's start: one torch thread, and an exit within :data:`PARENT_POLL_S` of its
+    parent's death (a killed ``robustlab run`` leaves no worker training on for minutes)."""
     limit_threads()
     threading.Thread(
-        target=_exit_when_orphaned, args=(parent_pid, poll_s), name="parent-watch", daemon=True
+        target=_exit_when_orphaned, args=(parent_pid,), name="parent-watch", daemon=True
     ).start()
 
 

@@ -50,6 +50,44 @@ def tiny_study(tmp_path: Path) -> Path:
     return path
 
 
+def eval_in_a_process(
+    study: Path,
+    tmp_path: Path,
+    name: str,
+    pattern: str,
+    at_least: int,
+    workers: int = 1,
+    stderr: int = subprocess.DEVNULL,
+) -> tuple[Path, Path, subprocess.Popen, Path]:
+    """Run ``study`` once uninterrupted (``tmp_path/ref``), then start ``robustlab eval`` of it
+    in a process that shares those models (so that it only evaluates) and return once
+    ``at_least`` cells matching ``pattern`` are written, or after 120 s. Returns ``(reference
+    run folder, runs root of the process, the process, its cells folder)``; ``stderr`` is the
+    process's (``subprocess.PIPE`` gives text)."""
+    from robustlab import run_study
+
+    reference = run_study(study, runs_root=tmp_path / "ref", reports_root=None, workers=1,
+                          quiet=True)  # fmt: skip
+    runs = tmp_path / "runs"
+    (runs / ".cache").mkdir(parents=True)
+    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "robustlab.cli", "eval", str(study), "--runs", str(runs),
+         "--quiet", "--workers", str(workers)],
+        cwd=Path(__file__).resolve().parents[2],
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
+    )  # fmt: skip
+    cells = runs / name / "cells"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if cells.exists() and len(list(cells.glob(pattern))) >= at_least:
+            break
+        time.sleep(0.005)
+    return reference, runs, process, cells
+
+
 def kill_mid_eval_and_resume(
     study: Path, tmp_path: Path, name: str, pattern: str, at_least: int, unmerged: str
 ):
@@ -60,24 +98,7 @@ def kill_mid_eval_and_resume(
     mid-run, before the results table ``unmerged`` was written."""
     from robustlab import run_study
 
-    reference = run_study(study, runs_root=tmp_path / "ref", reports_root=None, workers=1,
-                          quiet=True)  # fmt: skip
-    runs = tmp_path / "runs"
-    (runs / ".cache").mkdir(parents=True)
-    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "robustlab.cli", "eval", str(study), "--runs", str(runs),
-         "--quiet", "--workers", "1"],
-        cwd=Path(__file__).resolve().parents[2],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    cells = runs / name / "cells"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if cells.exists() and len(list(cells.glob(pattern))) >= at_least:
-            break
-        time.sleep(0.005)
+    reference, runs, process, cells = eval_in_a_process(study, tmp_path, name, pattern, at_least)
     process.send_signal(signal.SIGKILL)
     process.wait()
     finished = sorted(p.name for p in cells.glob(pattern))

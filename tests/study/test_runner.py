@@ -1,11 +1,8 @@
 """The runner end to end: command line, results, determinism, resume after SIGKILL, Ray."""
 
 import json
-import os
 import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -16,6 +13,7 @@ from robustlab.cli import main
 from robustlab.results import CURVE_COLUMNS, EPISODE_COLUMNS
 from robustlab.study import StudyError
 from tests.processes import HAS_PROC, all_stopped, children
+from tests.study.conftest import eval_in_a_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,26 +96,10 @@ def test_a_changed_spec_is_detected_not_mixed_in(tiny_study, tmp_path):
 
 
 def test_sigkill_mid_run_then_resume_keeps_finished_cells(tiny_study, tmp_path):
-    reference = run_study(
-        tiny_study, runs_root=tmp_path / "ref", reports_root=None, workers=1, quiet=True
+    # the process shares the trained models, so that the kill lands in the evaluation stage
+    reference, runs, process, cells = eval_in_a_process(
+        tiny_study, tmp_path, "tiny", "*.parquet", at_least=3
     )
-    runs = tmp_path / "runs"
-    # share the trained models so that the kill lands in the evaluation stage
-    (runs / ".cache").mkdir(parents=True)
-    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "robustlab.cli", "eval", str(tiny_study), "--runs", str(runs),
-         "--quiet", "--workers", "1"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    cells = runs / "tiny" / "cells"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if cells.exists() and len(list(cells.glob("*.parquet"))) >= 3:
-            break
-        time.sleep(0.01)
     process.send_signal(signal.SIGKILL)
     process.wait()
     finished = sorted(p.name for p in cells.glob("*.parquet"))
@@ -134,26 +116,9 @@ def test_sigkill_mid_run_then_resume_keeps_finished_cells(tiny_study, tmp_path):
 
 @pytest.mark.skipif(not HAS_PROC, reason="reads /proc")
 def test_sigterm_mid_run_stops_the_workers_says_so_and_resumes(tiny_study, tmp_path):
-    reference = run_study(
-        tiny_study, runs_root=tmp_path / "ref", reports_root=None, workers=1, quiet=True
+    reference, runs, process, cells = eval_in_a_process(
+        tiny_study, tmp_path, "tiny", "*.parquet", at_least=3, workers=2, stderr=subprocess.PIPE
     )
-    runs = tmp_path / "runs"
-    (runs / ".cache").mkdir(parents=True)
-    os.symlink(tmp_path / "ref" / ".cache" / "models", runs / ".cache" / "models")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "robustlab.cli", "eval", str(tiny_study), "--runs", str(runs),
-         "--quiet", "--workers", "2"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )  # fmt: skip
-    cells = runs / "tiny" / "cells"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        if cells.exists() and len(list(cells.glob("*.parquet"))) >= 3:
-            break
-        time.sleep(0.01)
     workers = children(process.pid)
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
