@@ -504,10 +504,18 @@ class FusedStack:
         self._not_ended = np.zeros((len(layers), n), dtype=bool)
         """Each layer's ``_ended_here`` after a fused step (no fusable layer ends episodes)."""
         self._records = [
-            (layer, layer.kernel.name, f"_{layer.kernel.name}", which) for layer, which in
-            zip(layers, self.outputs_of, strict=True)
+            (layer, layer.kernel.name, f"_{layer.kernel.name}", which, self._pending[index],
+             self._not_ended[index]) for index, (layer, which) in
+            enumerate(zip(layers, self.outputs_of, strict=True))
         ]  # fmt: skip
-        """Per layer: itself, its info's key and mask key, the output it returns."""
+        """Per layer: itself, its info's key and mask key, the output it returns, and its rows
+        of ``_pending`` and ``_not_ended`` (views made once: a step only hands them over)."""
+        from robustlab.wrappers.adapter import check_actions
+
+        self._check_actions = check_actions
+        self._action_space = env.single_action_space
+        self._env_obs = self._inner.get(None)
+        """The env's observations where a stage reads them, else None (fresh each step)."""
         if self.drift is not None:
             self._drift_masks = [f"_{name}" for name in self.drift_names]
         self._no_noise = (_NO_KEYS, _NO_STEPS, _NO_STEPS, *[np.zeros((0, dims), np.float32)] * 3)
@@ -554,12 +562,10 @@ class FusedStack:
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One step of the whole stack (what the outermost layer's ``step`` returns)."""
-        from robustlab.wrappers.adapter import check_actions
-
         env, n, inner = self.env, self.n, self._inner
-        a = check_actions(actions, env.single_action_space, n).reshape(n)  # as checked_actions
+        a = self._check_actions(actions, self._action_space, n).reshape(n)  # as checked_actions
         resetting = env.pending_resets()
-        outputs = env.step_outputs(inner.get(None))
+        outputs = env.step_outputs(self._env_obs)
         acting, pushing = self._actuator_arguments(a), self._push_arguments()
         env_args = env.step_arguments(
             a if acting is None else acting[-1].reshape(n),  # the noisy actions
@@ -636,7 +642,7 @@ class FusedStack:
         drift's values; the compiled pass has written their pending resets)."""
         live = ~resetting if any_resetting else self.top._all
         recorded = None  # noise and delay: every slot, stepped or reset
-        for index, (layer, key, mask_key, which) in enumerate(self._records):
+        for layer, key, mask_key, which, pending, not_ended in self._records:
             if layer is self.drift:
                 drift, values = layer.kernel, drift_args[-1]
                 drift.values = {name: values[p] for p, name in enumerate(self.drift_names)}
@@ -655,6 +661,6 @@ class FusedStack:
                 kernel = layer.kernel
                 info[key] = kernel.noise if layer is self.noise else kernel.delay
                 info[mask_key] = recorded
-            layer._pending = self._pending[index]
-            layer._ended_here = self._not_ended[index]
+            layer._pending = pending
+            layer._ended_here = not_ended
             layer._last_obs = self._kept if which == self.output else results[which]
