@@ -15,8 +15,6 @@ from robustlab.study import StudyError
 from tests.processes import HAS_PROC, all_stopped, children
 from tests.study.conftest import eval_in_a_process
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def _episodes(run_dir: Path) -> pd.DataFrame:
     return pd.read_parquet(run_dir / "episodes.parquet")
