@@ -41,10 +41,12 @@ holds the fused and the layered steps equal bit for bit (observations, rewards, 
 and every layer's state). The sine schedule's ``math.sin`` (numba: the C library's) gave the
 same bits as numpy's ``np.sin`` on every argument tried on this platform
 (``tests/wrappers/test_plant.py``), so a sine drift gives the values it gave in numpy.
-The Python around the compiled call is kept small: whether any slot autoresets is counted in
+The Python around the compiled call is kept small: how many slots autoreset is counted in
 the compiled pass, and the arrays that never leave the stack (the env's observations under an
 observation stage, a stage's output read by the stage above, the layers' pending resets and
-kept observations) are allocated once per stack, not per step; what the user receives is
+kept observations) are allocated once per stack, not per step, and the arguments that stay
+the same arrays from step to step are bound once, and again after a reset has given the
+layers' kernels copies of their arrays (:meth:`FusedStack._bind`); what the user receives is
 fresh each step. ``use_fused(False)`` (or ``ROBUSTLAB_FUSED=0``) turns the fused path off;
 the compiled and uncompiled switch of :mod:`robustlab.envs.compiled` applies to it too.
 Serial: no threads.
@@ -82,8 +84,8 @@ from robustlab.wrappers.views import BatchView
 ENV_VARIABLE = "ROBUSTLAB_FUSED"
 """Set to ``0`` (or ``false``, ``no``, ``off``) to step every layer on its own."""
 
-NOISE, DELAY = 1, 2
-"""Observation stage kinds."""
+ENV_OBS, NOISE, DELAY = 0, 1, 2
+"""Observation stage kinds (``NOISE``, ``DELAY``), and which observations a layer returns."""
 
 _OFF = ("0", "false", "no", "off")
 _active = {"fused": os.environ.get(ENV_VARIABLE, "1").strip().lower() not in _OFF}
@@ -347,15 +349,16 @@ def fused_step(resetting, before, env_args, outputs, after):
     :func:`before_physics` (its other arguments in ``before``),
     :func:`~robustlab.envs.compiled.vector_step` (``env_args``, ``outputs``),
     :func:`after_physics` (``after``). Returns ``vector_step``'s count of failed envs, or
-    ``-1 - i`` for a bad discrete action ``i``, having changed nothing; and whether any slot
-    autoresets."""
-    any_resetting = count_set(resetting) > 0
+    ``-1 - i`` for a bad discrete action ``i``, having changed nothing; and how many slots
+    autoreset."""
+    resets = count_set(resetting)
+    any_resetting = resets > 0
     bad = before_physics(resetting, any_resetting, *before)
     if bad < 0:
-        return bad, any_resetting
+        return bad, resets
     failed = vector_step(*env_args, *outputs)
     after_physics(resetting, any_resetting, *after)
-    return failed, any_resetting
+    return failed, resets
 
 
 # This module's compiled functions (COMPILED), their uncompiled source (PLAIN, each its
@@ -370,19 +373,9 @@ PLAIN, COMPILED, kernels = compiled.module_kernels(
 _NO_KEYS = np.zeros(0, dtype=np.uint64)
 _NO_STEPS = np.zeros(0, dtype=np.int64)
 _NOTHING = np.zeros(0)
-_NO_DRIFT = (
-    _NO_KEYS,
-    _NO_STEPS,
-    _NO_STEPS,
-    np.zeros(0, dtype=np.bool_),
-    np.zeros((0, 4, 0)),
-    (_NOTHING,),
-    (_NOTHING,),
-    (_NOTHING,),
-    _NOTHING,
-    np.zeros((0, 0)),
-)
-"""The drift arguments of a stack without drift (no parameters)."""
+_NO_TARGETS = (_NOTHING,)
+"""The drift's parameters (base, nominal, in force) in a stack without drift: one empty array,
+so that the compiled pass's tuple of parameters keeps its type."""
 
 
 def _fusable(kernel: Any) -> bool:
@@ -481,59 +474,100 @@ class FusedStack:
             self.drift_relative = np.array(
                 [bool(kernel.schedules[name].relative) for name in names], dtype=np.bool_
             )
-            self.drift_fields = kernel.packed
-        # The layer whose output each layer returns: the stage at or below it (obs of the env
-        # when none); which output is the stack's.
+        else:
+            self.drift_names = ()
+        # The observations each layer returns, as an index into a step's (env's, noise's,
+        # delay's): the stage at or below it (the env's when none); which of them the stack's.
         self.outputs_of = []
-        last = None
+        last = ENV_OBS
         for layer in layers:
             if layer is self.noise:
-                last = "noise"
+                last = NOISE
             elif layer is self.delay:
-                last = "delay"
+                last = DELAY
             self.outputs_of.append(last)
         self.output = self.outputs_of[-1]
         dims = env.single_observation_space.shape[0]
-        inner = {which for which in (None, "noise", "delay") if which != self.output}
-        self._inner = {which: np.zeros((n, dims), dtype=np.float32) for which in inner}
-        """The outputs that never leave the stack, one array each for every step."""
+        inner = [np.zeros((n, dims), np.float32) if i != self.output else None for i in range(3)]
+        self._env_obs, self._noise_obs, self._delay_obs = inner
+        """The observations that never leave the stack (the env's under an observation stage, a
+        stage's that a stage above reads), one array each for every step; None: fresh each
+        step (the stack's own, and a stage's observations that the stack has no such stage)."""
         self._kept = np.zeros((n, dims), dtype=np.float32)
         """The copy of the stack's observations that the layers returning them keep."""
         self._pending = np.zeros((len(layers), n), dtype=bool)
         """Each layer's ``_pending`` after a fused step (row ``l``: layer ``l``)."""
         self._not_ended = np.zeros((len(layers), n), dtype=bool)
         """Each layer's ``_ended_here`` after a fused step (no fusable layer ends episodes)."""
+        stage_of = {id(self.noise): NOISE, id(self.delay): DELAY}
         self._records = [
-            (layer, layer.kernel.name, f"_{layer.kernel.name}", which, self._pending[index],
-             self._not_ended[index]) for index, (layer, which) in
-            enumerate(zip(layers, self.outputs_of, strict=True))
+            (layer, layer.kernel, layer.kernel.name, f"_{layer.kernel.name}",
+             stage_of.get(id(layer)), returns, self._pending[index], self._not_ended[index])
+            for index, (layer, returns) in enumerate(zip(layers, self.outputs_of, strict=True))
         ]  # fmt: skip
-        """Per layer: itself, its info's key and mask key, the output it returns, and its rows
-        of ``_pending`` and ``_not_ended`` (views made once: a step only hands them over)."""
+        """Per layer: itself, its kernel, its info's key and mask key, its observation stage
+        (None: none), the observations it returns, and its rows of ``_pending`` and
+        ``_not_ended`` (views made once: a step only hands them over)."""
+        self._drift_kernel = None if self.drift is None else self.drift.kernel
+        self._actuator_kernel = None if self.actuator is None else self.actuator.kernel
         from robustlab.wrappers.adapter import check_actions
 
         self._check_actions = check_actions
         self._action_space = env.single_action_space
-        self._env_obs = self._inner.get(None)
-        """The env's observations where a stage reads them, else None (fresh each step)."""
-        if self.drift is not None:
-            self._drift_masks = [f"_{name}" for name in self.drift_names]
-        self._no_noise = (_NO_KEYS, _NO_STEPS, _NO_STEPS, *[np.zeros((0, dims), np.float32)] * 3)
-        line = np.zeros((1, 0, dims), dtype=np.float32)
-        self._no_delay = (_NO_KEYS, _NO_STEPS, line, 0, _NO_STEPS, _NO_KEYS, -1, False,
-                          _NO_STEPS, _NO_STEPS, line[0])  # fmt: skip
+        self._drift_masks = [f"_{name}" for name in self.drift_names]
+        self._no_obs = np.zeros((0, dims), np.float32)
+        """The observations of an absent stage."""
+        self._bind()
 
-    def _drift_arguments(self) -> tuple:
-        """The drift's arrays, in :func:`after_physics`'s order, and this step's values."""
-        if self.drift is None:
-            return _NO_DRIFT
-        drift, names, params = self.drift.kernel, self.drift_names, self.env.params
-        base = tuple([drift.base[name] for name in names])
-        nominal = tuple([drift.nominal[name] for name in names])
-        targets = tuple([getattr(params, name) for name in names])
-        return (drift.keys, drift.elapsed, self.drift_kinds, self.drift_relative,
-                self.drift_fields, base, nominal, targets, drift.time_step,
-                np.empty((len(names), self.n)))  # fmt: skip
+    def _bind(self) -> None:
+        """Bind the arguments of the compiled pass that stay the same arrays from one step to the
+        next: each layer's keys, step counts and settings, the delay line, the drift's schedules
+        and its base and nominal parameters, and the placeholders of absent stages. A reset gives
+        each of its layers' kernels copies of their arrays (``adapter._detach``: what an earlier
+        step returned stays as it was), their step counts among them, so :meth:`step` binds
+        again when a layer's ``elapsed`` is no longer the array bound here. What a step replaces
+        (the delay in force, the delay line's head, the env's parameters and external force)
+        is read at every step."""
+        self._watched = [(layer.kernel, layer.kernel.elapsed) for layer in self.layers]
+        dims = self._kept.shape[1]
+        if self.noise is not None:
+            k = self.noise.kernel
+            self._noise_in = (k.keys, k.elapsed, self.noise_active, k.std)
+            self._noise_words = k.words
+        else:
+            self._noise_in = (_NO_KEYS, _NO_STEPS, _NO_STEPS, np.zeros((0, dims), np.float32))
+            self._noise_words = _NO_KEYS
+        if self.delay is not None:
+            k = self.delay.kernel
+            fixed = -1 if k.fixed is None else int(k.fixed)
+            self._delay_in = (k.keys, k.elapsed, k.line.buffer)
+            self._delay_settings = (k.delay_steps, k.spread, fixed, bool(k.jittered))
+        else:
+            self._delay_in = (_NO_KEYS, _NO_STEPS, np.zeros((1, 0, dims), np.float32))
+            self._delay_settings = (_NO_STEPS, _NO_KEYS, -1, False)
+        if self.drift is not None:
+            k, names = self.drift.kernel, self.drift_names
+            base = tuple([k.base[name] for name in names])
+            nominal = tuple([k.nominal[name] for name in names])
+            self._drift_before = (k.elapsed, self.drift_kinds, self.drift_relative, k.packed, base)
+            self._drift_after = (k.keys, k.elapsed, base, nominal)
+            self._drift_time_step = k.time_step
+        else:
+            self._drift_before = (_NO_STEPS, _NO_STEPS, np.zeros(0, np.bool_),
+                                  np.zeros((0, 4, 0)), _NO_TARGETS)  # fmt: skip
+            self._drift_after = (_NO_KEYS, _NO_STEPS, _NO_TARGETS, _NO_TARGETS)
+            self._drift_time_step = _NOTHING
+        self._counts = (
+            _NO_STEPS if self.noise is None else self.noise.kernel.elapsed,
+            _NO_STEPS if self.delay is None else self.delay.kernel.elapsed,
+        )
+
+    def _stale(self) -> bool:
+        """Whether a reset has replaced a layer's arrays since :meth:`_bind`."""
+        for kernel, elapsed in self._watched:
+            if kernel.elapsed is not elapsed:
+                return True
+        return False
 
     def _actuator_arguments(self, a: np.ndarray) -> tuple | None:
         """The action noise's arguments (:func:`~robustlab.wrappers.actuator.add_action_noise`)
@@ -562,105 +596,104 @@ class FusedStack:
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One step of the whole stack (what the outermost layer's ``step`` returns)."""
-        env, n, inner = self.env, self.n, self._inner
+        env, n = self.env, self.n
         a = self._check_actions(actions, self._action_space, n).reshape(n)  # as checked_actions
+        if self._stale():
+            self._bind()
         resetting = env.pending_resets()
         outputs = env.step_outputs(self._env_obs)
-        acting, pushing = self._actuator_arguments(a), self._push_arguments()
+        obs_shape = outputs[1].shape
+        acting = None if self.actuator is None else self._actuator_arguments(a)
+        pushing = None if self.pusher is None else self._push_arguments()
         env_args = env.step_arguments(
             a if acting is None else acting[-1].reshape(n),  # the noisy actions
             resetting,
             None if pushing is None else self._applied,
         )
-        physics, stages = compiled.kernels(), kernels()
-        obs_shape = outputs[1].shape
-
-        drift_args = self._drift_arguments()
+        if self.drift is not None:
+            params = env.params  # the env's arrays now: a user may have replaced them
+            targets = tuple([getattr(params, name) for name in self.drift_names])
+        else:
+            targets = _NO_TARGETS
+        values = np.empty((len(self.drift_names), n))
         if self.noise is not None:
-            noise = self.noise.kernel
             noise_out = np.empty(obs_shape, dtype=np.float32)
-            noise_obs = inner["noise"] if "noise" in inner else np.empty_like(noise_out)
-            noise_args = (noise.keys, noise.elapsed, self.noise_active, noise.std, noise_out,
-                          noise_obs, NORMAL_TABLE, noise.words)  # fmt: skip
+            noise_obs = self._noise_obs
+            if noise_obs is None:
+                noise_obs = np.empty_like(noise_out)
         else:
-            noise_args = (*self._no_noise, NORMAL_TABLE, _NO_KEYS)
+            noise_out = noise_obs = self._no_obs
         if self.delay is not None:
-            delay = self.delay.kernel
-            line = delay.line
+            delay, line = self.delay.kernel, self.delay.kernel.line
             head = (line.head + 1) % line.length
-            delay_out = np.empty(n, dtype=np.int64)
-            delay_obs = inner["delay"] if "delay" in inner else np.empty(obs_shape, np.float32)
-            delay_args = (delay.keys, delay.elapsed, line.buffer, head, delay.delay_steps,
-                          delay.spread, -1 if delay.fixed is None else int(delay.fixed),
-                          bool(delay.jittered), delay.delay, delay_out, delay_obs)  # fmt: skip
+            previous, delay_out = delay.delay, np.empty(n, dtype=np.int64)
+            delay_obs = self._delay_obs
+            if delay_obs is None:
+                delay_obs = np.empty_like(outputs[1])
         else:
-            delay_args = self._no_delay
-        d_keys, d_elapsed, kinds, relative, fields, base, nominal, targets, d_step, values = (
-            drift_args
-        )
-        failed, any_resetting = compiled.call(
-            stages.fused_step,
+            head, previous, delay_out, delay_obs = 0, _NO_STEPS, _NO_STEPS, self._no_obs
+        failed, resets = compiled.call(
+            kernels().fused_step,
             resetting,
-            (a, env_args[2], d_elapsed, kinds, relative, fields, base, targets, d_step,
-             noise_args[1], delay_args[1], acting, self.act_first, pushing),
+            (a, env_args[2], *self._drift_before, targets, self._drift_time_step, *self._counts,
+             acting, self.act_first, pushing),
             env_args,
             outputs,
-            (self.every_slot, outputs[1], d_keys, d_elapsed, base,
-             nominal, targets, values, self.stages, *noise_args, *delay_args, self._kept,
-             outputs[6], self._pending),
+            (self.every_slot, outputs[1], *self._drift_after, targets, values, self.stages,
+             *self._noise_in, noise_out, noise_obs, NORMAL_TABLE, self._noise_words,
+             *self._delay_in, head, *self._delay_settings, previous, delay_out, delay_obs,
+             self._kept, outputs[6], self._pending),
         )  # fmt: skip
         if failed < 0:  # nothing has changed
             raise bad_discrete_action(a[-1 - failed])
+        any_resetting = resets > 0
         obs, reward, terminated, truncated, info = env.finish_step(
-            a, outputs, failed, resetting, any_resetting, physics
+            a, outputs, failed, resetting, any_resetting, compiled.kernels()
         )
-        results = {None: obs}
         if self.noise is not None:
-            noise.noise = noise_out
-            results["noise"] = noise_obs
+            self.noise.kernel.noise = noise_out
         if self.delay is not None:
             line.head = head
             delay.delay = delay_out
-            results["delay"] = delay_obs
         if acting is not None:
             self.actuator.kernel.noise = acting[-2]
         if pushing is not None:
             self.pusher.kernel.push = pushing[0][-1]
             self.pusher.kernel.saved = None
-        self._record(info, drift_args, results, resetting, any_resetting)
-        return results[self.output], reward, terminated, truncated, info
+        self._record(info, values, (obs, noise_obs, delay_obs), resetting, resets)
+        return (obs, noise_obs, delay_obs)[self.output], reward, terminated, truncated, info
 
     def _record(
         self,
         info: dict[str, Any],
-        drift_args: tuple,
-        results: dict[str | None, np.ndarray],
+        values: np.ndarray,
+        observations: tuple[np.ndarray, np.ndarray, np.ndarray],
         resetting: np.ndarray,
-        any_resetting: bool,
+        resets: int,
     ) -> None:
         """Every layer's info and the state its own step would leave (last observations, the
-        drift's values; the compiled pass has written their pending resets)."""
-        live = ~resetting if any_resetting else self.top._all
-        recorded = None  # noise and delay: every slot, stepped or reset
-        for layer, key, mask_key, which, pending, not_ended in self._records:
-            if layer is self.drift:
-                drift, values = layer.kernel, drift_args[-1]
-                drift.values = {name: values[p] for p, name in enumerate(self.drift_names)}
-                drift.invalid = drift._no_failure
-                if not any_resetting or live.any():
-                    masks = dict.fromkeys(self._drift_masks, live)
-                    info[key], info[mask_key] = {**drift.values, **masks}, live
-            elif layer is self.actuator or layer is self.pusher:
-                if not any_resetting or live.any():  # the slots that stepped
-                    kernel = layer.kernel
-                    info[key] = kernel.noise if layer is self.actuator else kernel.push
+        drift's ``(P, N)`` values; the compiled pass has written their pending resets).
+        ``observations``: the env's, the noise's and the delay's of this step; ``resets``: how
+        many slots autoreset in it."""
+        live = ~resetting if resets else self.top._all
+        some_live = resets < self.n  # gymnasium leaves out a key that no slot has
+        # noise and delay: every slot, stepped or reset
+        recorded = self.every_slot.copy() if self.stages.shape[0] else None
+        kept, output = self._kept, self.output
+        for layer, kernel, key, mask_key, stage, returns, pending, not_ended in self._records:
+            if stage is None:  # drift, action noise, pushes: the slots that stepped
+                if kernel is self._drift_kernel:
+                    kernel.values = {name: values[p] for p, name in enumerate(self.drift_names)}
+                    kernel.invalid = kernel._no_failure
+                    if some_live:
+                        masks = dict.fromkeys(self._drift_masks, live)
+                        info[key], info[mask_key] = {**kernel.values, **masks}, live
+                elif some_live:
+                    info[key] = kernel.noise if kernel is self._actuator_kernel else kernel.push
                     info[mask_key] = live
             else:
-                if recorded is None:
-                    recorded = self.every_slot.copy()
-                kernel = layer.kernel
-                info[key] = kernel.noise if layer is self.noise else kernel.delay
+                info[key] = kernel.noise if stage == NOISE else kernel.delay
                 info[mask_key] = recorded
             layer._pending = pending
             layer._ended_here = not_ended
-            layer._last_obs = self._kept if which == self.output else results[which]
+            layer._last_obs = kept if returns == output else observations[returns]

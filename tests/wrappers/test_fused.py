@@ -195,6 +195,29 @@ def test_a_masked_reset_after_fused_steps_equals_the_unfused_one():
         )
 
 
+def test_fused_steps_mixed_with_layered_steps_and_inner_resets_equal_the_layers():
+    # The fused stack binds its layers' arrays once; steps taken layer by layer in between, a
+    # reset of the whole stack and one of an inner layer alone (each gives its kernels copies of
+    # their arrays) must not leave it stepping arrays its layers no longer use.
+    stack = [NOISE_ALL, ACTION_NOISE, PUSH, FORCE_DRIFT, JITTER]
+    mine, theirs = _make(stack), _make(stack)
+    _assert_same(mine.reset(seed=2), theirs.reset(seed=2), "reset")
+    rng = np.random.default_rng(2)
+    for t in range(STEPS):
+        if t == 15:
+            _assert_same(mine.reset(seed=9), theirs.reset(seed=9), "stack reset")
+        if t == 25:
+            mask = {"reset_mask": np.arange(N) % 3 == 0}
+            inner = _assert_same(mine.env.env.reset(options=mask),
+                                 theirs.env.env.reset(options=mask), "inner reset")  # fmt: skip
+        action = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        a = _fused(t % 4 != 1, lambda x=action: mine.step(x))
+        b = _fused(False, lambda x=action: theirs.step(x))
+        _assert_same(a, b, f"step {t}")
+        _assert_same(_state(mine), _state(theirs), f"state after step {t}")
+    assert isinstance(mine._fused, fused.FusedStack) and inner is None
+
+
 @pytest.mark.parametrize(
     "case", sorted(set(CASES) - {"bare", "sensor_noise", "obs_delay", "action_noise", "push"})
 )
