@@ -603,8 +603,7 @@ class FusedStack:
         resetting = env.pending_resets()
         outputs = env.step_outputs(self._env_obs)
         obs_shape = outputs[1].shape
-        acting = None if self.actuator is None else self._actuator_arguments(a)
-        pushing = None if self.pusher is None else self._push_arguments()
+        acting, pushing = self._actuator_arguments(a), self._push_arguments()
         env_args = env.step_arguments(
             a if acting is None else acting[-1].reshape(n),  # the noisy actions
             resetting,
