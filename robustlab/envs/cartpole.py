@@ -61,7 +61,9 @@ def checked_actions(action: np.ndarray, action_mode: ActionMode, n: int) -> np.n
 
 
 def bad_discrete_action(value: Any) -> ValueError:
-    """The error for a discrete action that is neither 0 nor 1."""
+    """The error for a discrete action that is neither 0 nor 1 (a numpy scalar shown as its
+    Python value: ``2``, not ``np.int64(2)``)."""
+    value = value.item() if isinstance(value, np.generic) else value
     return ValueError(f"actions: expected 0 or 1 for the discrete cart-pole, got {value!r}")
 
 

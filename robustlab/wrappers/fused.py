@@ -157,8 +157,6 @@ def count_step(elapsed, resetting, any_resetting):
 def before_physics(
     resetting,
     any_resetting,
-    actions,
-    discrete,
     drift_elapsed,
     drift_kinds,
     drift_relative,
@@ -186,13 +184,10 @@ def before_physics(
     Those two layers are then done with this step's draws, and their slots that autoreset
     restart (keys, counts, pushes under way), as their own resets after the physics would. An
     absent stage passes None, which the compiler prunes, or empty arrays (noise, delay,
-    drift). Returns ``-1 - i`` for a bad discrete action ``i``, having changed nothing, else 0.
-    Every loop is over ``range(N)`` with a select, not a branch, where a slot autoresets: LLVM
-    compiles each to straight-line code."""
-    if discrete:
-        bad = first_bad_discrete(actions)
-        if bad >= 0:
-            return -1 - bad
+    drift). The actions reach it only inside ``acting``, as float64, and :func:`fused_step`
+    checks discrete ones, so that another dtype of a policy's actions does not compile it
+    again. Every loop is over ``range(N)`` with a select, not a branch, where a slot
+    autoresets: LLVM compiles each to straight-line code."""
     n = resetting.shape[0]
     for elapsed in (drift_elapsed, noise_elapsed, delay_elapsed):
         if elapsed.shape[0] == n:
@@ -241,7 +236,6 @@ def before_physics(
             for i in range(n):
                 if resetting[i]:
                     remaining[i] = 0
-    return 0
 
 
 @compiled.compiled
@@ -353,9 +347,11 @@ def fused_step(resetting, before, env_args, outputs, after):
     autoreset."""
     resets = count_set(resetting)
     any_resetting = resets > 0
-    bad = before_physics(resetting, any_resetting, *before)
-    if bad < 0:
-        return bad, resets
+    if env_args[2]:  # discrete actions: refuse a bad one before any layer has changed
+        bad = first_bad_discrete(env_args[1])
+        if bad >= 0:
+            return -1 - bad, resets
+    before_physics(resetting, any_resetting, *before)
     failed = vector_step(*env_args, *outputs)
     after_physics(resetting, any_resetting, *after)
     return failed, resets
@@ -634,7 +630,7 @@ class FusedStack:
         failed, resets = compiled.call(
             kernels().fused_step,
             resetting,
-            (a, env_args[2], *self._drift_before, targets, self._drift_time_step, *self._counts,
+            (*self._drift_before, targets, self._drift_time_step, *self._counts,
              acting, self.act_first, pushing),
             env_args,
             outputs,

@@ -179,6 +179,28 @@ def test_fused_equals_layers_on_the_discrete_cart_pole():
     _rollout_equal([NOISE, JITTER, DRIFT], discrete=True)
 
 
+@pytest.mark.parametrize("path", [True, False], ids=["compiled", "uncompiled"])
+def test_a_bad_discrete_action_reaching_the_fused_step_changes_nothing(path, monkeypatch):
+    # The layers' own check refuses it first; behind it, the compiled pass refuses it too,
+    # before any layer has counted the step.
+    envs = _make([NOISE, JITTER, DRIFT], discrete=True)
+    envs.reset(seed=5)
+    envs.step(np.ones(N, dtype=np.int64))
+    stack = envs._fused
+    monkeypatch.setattr(stack, "_check_actions", lambda actions, space, n: np.asarray(actions))
+    before = _state(envs)
+    bad = np.ones(N, dtype=np.int64)
+    bad[3] = 2
+    was = compiled.is_compiled()
+    compiled.use_compiled(path)
+    try:
+        with pytest.raises(ValueError, match="expected 0 or 1 for the discrete cart-pole, got 2"):
+            envs.step(bad)
+    finally:
+        compiled.use_compiled(was)
+    _assert_same(_state(envs), before, "after the refused step")
+
+
 def test_a_masked_reset_after_fused_steps_equals_the_unfused_one():
     stack = FUSABLE["noise+delay+drift"]
     mine, theirs = _make(stack), _make(stack)
