@@ -372,6 +372,8 @@ _NOTHING = np.zeros(0)
 _NO_TARGETS = (_NOTHING,)
 """The drift's parameters (base, nominal, in force) in a stack without drift: one empty array,
 so that the compiled pass's tuple of parameters keeps its type."""
+_NO_VALUES = np.zeros((0, 0))
+"""The drift's values in a stack without drift (no parameters)."""
 
 
 def _fusable(kernel: Any) -> bool:
@@ -531,7 +533,7 @@ class FusedStack:
             self._noise_in = (k.keys, k.elapsed, self.noise_active, k.std)
             self._noise_words = k.words
         else:
-            self._noise_in = (_NO_KEYS, _NO_STEPS, _NO_STEPS, np.zeros((0, dims), np.float32))
+            self._noise_in = (_NO_KEYS, _NO_STEPS, _NO_STEPS, self._no_obs)
             self._noise_words = _NO_KEYS
         if self.delay is not None:
             k = self.delay.kernel
@@ -553,10 +555,7 @@ class FusedStack:
                                   np.zeros((0, 4, 0)), _NO_TARGETS)  # fmt: skip
             self._drift_after = (_NO_KEYS, _NO_STEPS, _NO_TARGETS, _NO_TARGETS)
             self._drift_time_step = _NOTHING
-        self._counts = (
-            _NO_STEPS if self.noise is None else self.noise.kernel.elapsed,
-            _NO_STEPS if self.delay is None else self.delay.kernel.elapsed,
-        )
+        self._counts = (self._noise_in[1], self._delay_in[1])  # their step counts
 
     def _stale(self) -> bool:
         """Whether a reset has replaced a layer's arrays since :meth:`_bind`."""
@@ -608,9 +607,9 @@ class FusedStack:
         if self.drift is not None:
             params = env.params  # the env's arrays now: a user may have replaced them
             targets = tuple([getattr(params, name) for name in self.drift_names])
+            values = np.empty((len(targets), n))
         else:
-            targets = _NO_TARGETS
-        values = np.empty((len(self.drift_names), n))
+            targets, values = _NO_TARGETS, _NO_VALUES
         if self.noise is not None:
             noise_out = np.empty(obs_shape, dtype=np.float32)
             noise_obs = self._noise_obs
