@@ -230,14 +230,14 @@ def test_fused_steps_mixed_with_layered_steps_and_inner_resets_equal_the_layers(
             _assert_same(mine.reset(seed=9), theirs.reset(seed=9), "stack reset")
         if t == 25:
             mask = {"reset_mask": np.arange(N) % 3 == 0}
-            inner = _assert_same(mine.env.env.reset(options=mask),
-                                 theirs.env.env.reset(options=mask), "inner reset")  # fmt: skip
+            _assert_same(mine.env.env.reset(options=mask), theirs.env.env.reset(options=mask),
+                         "inner reset")  # fmt: skip
         action = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
         a = _fused(t % 4 != 1, lambda x=action: mine.step(x))
         b = _fused(False, lambda x=action: theirs.step(x))
         _assert_same(a, b, f"step {t}")
         _assert_same(_state(mine), _state(theirs), f"state after step {t}")
-    assert isinstance(mine._fused, fused.FusedStack) and inner is None
+    assert isinstance(mine._fused, fused.FusedStack)
 
 
 @pytest.mark.parametrize(
