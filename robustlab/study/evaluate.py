@@ -16,6 +16,8 @@ import numpy as np
 import pandas as pd
 
 from robustlab.agents.protocol import Policy
+from robustlab.envs import compiled
+from robustlab.study import tally
 from robustlab.study.levels import Perturbations
 from robustlab.study.spec import EvalSpec
 
@@ -207,21 +209,28 @@ def rollout(
     lengths = np.zeros(episodes, dtype=np.int64)
     success = np.zeros(episodes, dtype=bool)
     failure = np.full(episodes, "", dtype=object)
-    state_sq = np.zeros((episodes, 4))
+    state_sq = np.zeros((4, episodes)).T  # slot-major, as the cart-pole's own state view
     effort_sq = np.zeros(episodes)
     timing = _PlantTiming(episodes)
+    no_state = np.zeros((0, 4))
+    add_step = tally.kernels().add_step
     while active.any():
         actions = policy.act(obs, deterministic=deterministic)
         obs, rewards, terminated, truncated, info = envs.step(actions)
         force = info.get("force")
         if force is None:
             force = np.asarray(actions, dtype=np.float64).reshape(episodes, -1)[:, 0]
-        # ended slots add an exact 0 (cheaper than gathering and scattering the active ones)
-        returns += np.where(active, rewards, 0.0)
-        lengths += active
-        effort_sq += np.where(active, np.square(np.asarray(force, dtype=np.float64)), 0.0)
-        if has_state:
-            state_sq += np.where(active[:, None], np.square(base.state), 0.0)
+        compiled.call(
+            add_step,
+            active,
+            np.asarray(rewards).reshape(episodes),
+            np.asarray(force, dtype=np.float64).reshape(episodes),
+            base.state if has_state else no_state,
+            returns,
+            lengths,
+            effort_sq,
+            state_sq,
+        )
         timing.add(info, active)
         ended = active & (terminated | truncated)
         if ended.any():
@@ -231,7 +240,8 @@ def rollout(
             if reasons is None:
                 failure[failed] = "terminated"
             else:
-                given = np.asarray(reasons, dtype=object)[failed]
+                # only the failed slots' names become Python strings (all N cost ~0.1 ms)
+                given = np.asarray(reasons)[failed].astype(object)
                 failure[failed] = np.where(given == "", "terminated", given)
             active &= ~ended
     steps = np.maximum(lengths, 1)[:, None]
