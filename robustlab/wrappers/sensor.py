@@ -92,14 +92,16 @@ def add_noise(keys, elapsed, mask, every, active, std, below, noise, out, table,
     ``elapsed[i]`` of its key ``keys[i]`` gives one standard normal per dimension of
     ``active`` (the ``k``-th to ``active[k]``), times ``std[i, k]``; ``noise[i]`` receives
     the noise (0 elsewhere) and ``out[i]`` is ``below[i] + noise[i]`` (``out`` may be
-    ``below``). The only form of this maths: the layer runs it, and so does the fused step
-    (:mod:`robustlab.wrappers.fused`), one pass over the batch each.
+    ``below``; ``noise`` is neither). The only form of this maths: the layer runs it, and so
+    does the fused step (:mod:`robustlab.wrappers.fused`), one call a step each.
 
     With noise on every one of 4 dimensions and every slot, the draws' words go into the
     ``(N,)`` uint64 scratch ``words`` first; their 16-bit quarters, read as a uint16 array,
-    are then the table's indices in the order of the flat ``(N·4,)`` arrays, so the second
-    pass is one flat loop (same operations, same bits; measured at N = 4096 about two
-    thirds of the time of the loop over slots). Elsewhere ``words`` is not used."""
+    are then the table's indices in the order of the flat ``(N·4,)`` arrays, so the rest is
+    flat loops (same operations, same bits; measured at N = 4096 about two thirds of the time
+    of the loop over slots): the table's values into ``noise``, then the products and sums,
+    apart, so that the second loop vectorises (in the fused step at N = 4096, 3 µs less a step
+    than one loop). Elsewhere ``words`` is not used."""
     n_active = active.shape[0]
     dims = below.shape[1]
     n_words = np.uint64((n_active + 3) // 4)
@@ -109,8 +111,10 @@ def add_noise(keys, elapsed, mask, every, active, std, below, noise, out, table,
         quarters = words.view(np.uint16)  # little-endian: bits 16q… of word i at 4i + q
         s, b = std.reshape(-1), below.reshape(-1)
         z, o = noise.reshape(-1), out.reshape(-1)
-        for k in range(quarters.shape[0]):
-            v = table[quarters[k]] * s[k]
+        for k in range(quarters.shape[0]):  # the table's reads (scalar loads)
+            z[k] = table[quarters[k]]
+        for k in range(z.shape[0]):  # and the maths, which LLVM vectorises apart from them
+            v = z[k] * s[k]
             z[k] = v
             o[k] = b[k] + v
         return
