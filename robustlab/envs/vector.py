@@ -240,18 +240,16 @@ class CartPoleVectorEnv(VectorEnv):
         """Fresh output arrays of one step: rows ``(4, N)``, float32 obs ``(N, 4)`` (``obs``
         where given: a caller that keeps the observations to itself may reuse one array),
         force, rewards, terminated, truncated, done and the int8 failure codes."""
-        n = self.num_envs
-        force, rewards = np.empty((2, n))
-        terminated, truncated, done = np.empty((3, n), dtype=bool)
+        n, empty = self.num_envs, np.empty  # one array each: unpacking rows of one costs more
         return (
-            np.empty((4, n)),
-            np.empty((n, 4), dtype=np.float32) if obs is None else obs,
-            force,
-            rewards,
-            terminated,
-            truncated,
-            done,
-            np.empty(n, dtype=np.int8),
+            empty((4, n)),
+            empty((n, 4), dtype=np.float32) if obs is None else obs,
+            empty(n),
+            empty(n),
+            empty(n, dtype=bool),
+            empty(n, dtype=bool),
+            empty(n, dtype=bool),
+            empty(n, dtype=np.int8),
         )
 
     def step_arguments(
