@@ -294,14 +294,15 @@ class CartPoleVectorEnv(VectorEnv):
             raise bad_discrete_action(a[-1 - failed])
         self._rows = rows
 
-        stepped = ~resetting if any_resetting else self._all
-        # gymnasium leaves out a key that no env has (every env reset in this step)
-        info: dict[str, Any] = (
-            {"force": force, "_force": stepped.copy()} if not any_resetting or stepped.any() else {}
-        )
+        info: dict[str, Any]
         if any_resetting:
+            stepped = ~resetting  # a new array: the info's own
+            # gymnasium leaves out a key that no env has (every env reset in this step)
+            info = {"force": force, "_force": stepped} if stepped.any() else {}
             info["episode_key"] = self.episode_keys.copy()
             info["_episode_key"] = resetting.copy()
+        else:
+            info = {"force": force, "_force": self._all.copy()}
         if failed:
             # As gymnasium's TimeLimit: an episode may end both ways on its last allowed step.
             info["failure"] = failure_names(codes, kernels)
