@@ -118,7 +118,9 @@ class PolicyGroups:
 
     ``slots[i]`` (ascending slot indices) are policy ``i``'s: ``act`` passes each policy its
     slots' observations only and ``reset`` its slots' mask, so a stateful policy (LQG's
-    filter) holds exactly the state it would hold alone in an env of its slots.
+    filter) holds exactly the state it would hold alone in an env of its slots. Slots that are
+    one run (``k, k + 1, …``) are read and written through a slice: the policy gets a view of
+    the observations, not a copy.
     """
 
     algo = "policy_groups"
@@ -126,6 +128,7 @@ class PolicyGroups:
     def __init__(self, policies: Sequence[Policy], slots: Sequence[np.ndarray]):
         self.policies = list(policies)
         self.slots = [np.asarray(s, dtype=np.int64) for s in slots]
+        self._index = [_as_slice(s) for s in self.slots]
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         parts = [p.act(obs[s], deterministic=deterministic) for p, s in self._pairs()]
@@ -147,7 +150,14 @@ class PolicyGroups:
         raise TypeError("PolicyGroups is an evaluation view of several policies; save each")
 
     def _pairs(self):
-        return zip(self.policies, self.slots, strict=True)
+        return zip(self.policies, self._index, strict=True)
+
+
+def _as_slice(slots: np.ndarray) -> slice | np.ndarray:
+    """``slots`` as a slice where they are one run of consecutive slots, else themselves."""
+    if len(slots) and slots[-1] - slots[0] + 1 == len(slots) and (np.diff(slots) == 1).all():
+        return slice(int(slots[0]), int(slots[-1]) + 1)
+    return slots
 
 
 def evaluate_groups(
@@ -159,26 +169,30 @@ def evaluate_groups(
 ) -> list[pd.DataFrame]:
     """Groups of (policy, perturbation stack) side by side in one batched env: as
     :func:`evaluate_levels`, but each group may drive its own policy (the probes of every
-    agent and seed at one search round). Group ``g`` runs in slots ``[g·episodes,
-    (g+1)·episodes)``, its episode ``i`` seeded ``seed + i``; a policy named by several groups
-    acts once a step on all of their slots. Returns one frame per group, as
+    agent and seed at one search round). The groups of each policy run next to each other, the
+    policies in the order they first appear, so that each policy acts on one run of slots (a
+    view of the observations, not a copy); group ``g``'s episode ``i`` is seeded ``seed + i``
+    wherever it runs, and a policy named by several groups acts once a step on all of their
+    slots, in the groups' order. Returns one frame per group, in the order of ``groups``, as
     :func:`evaluate_levels` does; the same rows where every group has one policy (with the
     mean/greedy action). Call it where ``can_share_env`` holds for the stacks and all the
     policies act in the env ``make_base`` builds.
     """
     from robustlab.wrappers import apply_perturbation_groups
 
-    stacks = [stack for _, stack in groups]
     order: dict[int, int] = {}
     policies: list[Policy] = []
-    slots: list[list[np.ndarray]] = []
-    for g, (policy, _) in enumerate(groups):
-        i = order.setdefault(id(policy), len(policies))
-        if i == len(policies):
+    for policy, _ in groups:
+        if order.setdefault(id(policy), len(policies)) == len(policies):
             policies.append(policy)
-            slots.append([])
-        slots[i].append(np.arange(g * episodes, (g + 1) * episodes))
-    acting = PolicyGroups(policies, [np.concatenate(s) for s in slots])
+    # slot block b holds group layout[b]: each policy's groups side by side (a stable sort)
+    layout = sorted(range(len(groups)), key=lambda g: order[id(groups[g][0])])
+    block = {g: b for b, g in enumerate(layout)}
+    counts = np.bincount([order[id(groups[g][0])] for g in layout], minlength=len(policies))
+    starts = np.concatenate([[0], np.cumsum(counts)]) * episodes
+    slots = [np.arange(starts[i], starts[i + 1]) for i in range(len(policies))]
+    acting = PolicyGroups(policies, slots)
+    stacks = [groups[g][1] for g in layout]
     envs = apply_perturbation_groups(make_base(len(stacks) * episodes), stacks, episodes)
     try:
         seeds = [seed + i for _ in stacks for i in range(episodes)]
@@ -187,8 +201,8 @@ def evaluate_groups(
         envs.close()
     rows["episode"] = rows["episode"] % episodes
     return [
-        rows.iloc[g * episodes : (g + 1) * episodes].reset_index(drop=True)
-        for g in range(len(stacks))
+        rows.iloc[block[g] * episodes : (block[g] + 1) * episodes].reset_index(drop=True)
+        for g in range(len(groups))
     ]
 
 

@@ -83,3 +83,33 @@ def test_policy_groups_route_each_policy_its_slots():
     assert (a.seen, b.seen) == ([3], [2])
     with pytest.raises(TypeError, match="save each"):
         acting.save("/nowhere")
+
+
+class _Keep(_Echo):
+    """An echo policy that keeps the observations it was given."""
+
+    def act(self, obs, deterministic=True):
+        self.given = obs
+        return super().act(obs, deterministic)
+
+
+def test_policy_groups_pass_a_run_of_slots_as_a_view_and_others_as_a_copy():
+    run, scattered = _Keep(1.0), _Keep(-1.0)
+    acting = PolicyGroups([run, scattered], [np.array([1, 2, 3]), np.array([0, 4])])
+    obs = np.arange(10, dtype=float).reshape(5, 2)
+    actions = acting.act(obs)
+    np.testing.assert_array_equal(actions[:, 0], [-0.0, 2.0, 4.0, 6.0, -8.0])
+    assert np.shares_memory(run.given, obs) and not np.shares_memory(scattered.given, obs)
+
+
+def test_interleaved_groups_run_each_policys_groups_side_by_side(policies, monkeypatch):
+    from robustlab.study import evaluate
+
+    seen = []
+    monkeypatch.setattr(evaluate, "PolicyGroups", lambda p, s: seen.append(s) or PolicyGroups(p, s))
+    lqr, lqg = policies["lqr"], policies["lqg"]
+    groups = [(lqr, _noise(0.05)), (lqg, _noise(0.15)), (lqr, _noise(0.15))]
+    evaluate.evaluate_groups(groups, partial(make_envs, ENV), episodes=3, seed=11)
+    [slots] = seen
+    np.testing.assert_array_equal(slots[0], np.arange(6))  # lqr's two groups, one run
+    np.testing.assert_array_equal(slots[1], np.arange(6, 9))
