@@ -135,11 +135,19 @@ def learning_curve_figure(
             c = colour if (colour is not None and len(agents) == 1) else palette.get(agent)
             grids, series, grid, on_grid = _on_grid(mine, x, points, smooth)
             seeds.append(len(series))
+            # errorbar=None: several episodes can end at one step count (one log row per env of
+            # a batched trainer), and seaborn would draw a bootstrap band over them from an
+            # unseeded generator, a figure that changes from one build to the next
             if len(agents) == 1:
                 for xs, y in zip(grids, series, strict=True):
-                    sns.lineplot(x=xs, y=y, ax=ax, color=c, alpha=0.35, linewidth=0.8)
+                    sns.lineplot(
+                        x=xs, y=y, ax=ax, color=c, alpha=0.35, linewidth=0.8, errorbar=None
+                    )
             label = "mean over seeds" if len(agents) == 1 else agent
-            sns.lineplot(x=grid, y=on_grid.mean(axis=0), ax=ax, color=c, linewidth=2.2, label=label)
+            sns.lineplot(
+                x=grid, y=on_grid.mean(axis=0), ax=ax, color=c, linewidth=2.2, label=label,
+                errorbar=None,
+            )  # fmt: skip
             if len(series) > 1:
                 lo, hi, what = _seed_band(on_grid)
                 ax.fill_between(

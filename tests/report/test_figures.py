@@ -58,6 +58,22 @@ def test_learning_curve_figure(frames):
     assert ax.collections, "the confidence band is missing"
 
 
+def test_learning_curve_figure_draws_no_band_of_its_own_where_episodes_end_together():
+    # A batched trainer logs several episodes at one step count; seaborn would bootstrap a
+    # band over them with an unseeded generator, so the figure changed between builds.
+    rows = [
+        {"agent": "ppo", "algorithm": "ppo", "train_seed": seed, "episode": e,
+         "timesteps": 8 * (e // 4 + 1), "return": float(e + seed + (e % 4))}
+        for seed in range(3) for e in range(40)
+    ]  # fmt: skip
+    curves = pd.DataFrame(rows)
+    assert curves.duplicated(["train_seed", "timesteps"]).any()
+    fig = figures.learning_curve_figure(curves)
+    assert len(fig.axes[0].collections) == 1  # the seeds' band, and nothing from seaborn
+    again = figures.learning_curve_figure(curves)
+    np.testing.assert_array_equal(pixels(fig), pixels(again))
+
+
 def test_robustness_figure_marks_the_lqr_delay_margin(frames):
     run, cells, _, _, sweeps = frames
     margins = tables.margins_table(run.margins)
