@@ -41,14 +41,11 @@ def add_action_noise(keys, elapsed, action, std, per_unit, quiet, round32, table
     if dims == 1:
         for i in range(n):
             noise[i, 0] = normal_at(keys[i], np.uint64(elapsed[i]), 1, 0, table) * std[i]
-        if round32:
-            for i in range(n):
-                v = np.float32(action[i, 0] + np.float64(noise[i, 0]) / per_unit[i])
-                out[i, 0] = action[i, 0] if quiet[i] else v
-        else:
-            for i in range(n):
-                v = action[i, 0] + np.float64(noise[i, 0]) / per_unit[i]
-                out[i, 0] = action[i, 0] if quiet[i] else v
+        for i in range(n):
+            v = action[i, 0] + np.float64(noise[i, 0]) / per_unit[i]
+            if round32:  # the same for every slot: LLVM moves it out of the loop
+                v = np.float64(np.float32(v))
+            out[i, 0] = action[i, 0] if quiet[i] else v
         return
     for i in range(n):
         draw = np.uint64(elapsed[i])
