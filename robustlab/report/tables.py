@@ -34,9 +34,43 @@ def agent_order(episodes: pd.DataFrame) -> list[str]:
 
 
 def seed_episode_matrix(cell: pd.DataFrame, value: str = "return") -> np.ndarray:
-    """``(n_seeds, n_episodes)`` array of one cell; episodes some seed lacks are dropped."""
+    """``(n_seeds, n_episodes)`` array of one cell (seeds and episodes in increasing order);
+    episodes some seed lacks are dropped.
+
+    A seed's repeated episode counts as the mean of its values, and NaN values are skipped, as
+    ``pivot_table(aggfunc="mean")`` does. Where every ``(train_seed, episode)`` pair occurs
+    once and no value is NaN (a runner's cells), the matrix is placed with numpy instead, the
+    same numbers (the mean of one value is the value) in the same C-ordered layout, in about a
+    tenth of the time."""
+    matrix = _unique_pairs_matrix(cell, value)
+    if matrix is not None:
+        return matrix
     wide = cell.pivot_table(index="train_seed", columns="episode", values=value, aggfunc="mean")
     return wide.dropna(axis=1).to_numpy(dtype=float)
+
+
+def _unique_pairs_matrix(cell: pd.DataFrame, value: str) -> np.ndarray | None:
+    """:func:`seed_episode_matrix` where each ``(train_seed, episode)`` pair occurs once, the
+    keys are integers and the values real numbers without NaN; None elsewhere."""
+    seeds, episodes = cell["train_seed"].to_numpy(), cell["episode"].to_numpy()
+    values = cell[value].to_numpy()
+    if not len(values) or seeds.dtype.kind not in "iu" or episodes.dtype.kind not in "iu":
+        return None
+    if values.dtype.kind not in "biuf":
+        return None
+    values = values.astype(float)
+    if np.isnan(values).any():
+        return None
+    seed_values, rows = np.unique(seeds, return_inverse=True)
+    episode_values, columns = np.unique(episodes, return_inverse=True)
+    matrix = np.full((len(seed_values), len(episode_values)), np.nan)
+    matrix[rows, columns] = values
+    if np.count_nonzero(~np.isnan(matrix)) != len(values):  # some pair repeats
+        return None
+    complete = ~np.isnan(matrix).any(axis=0)
+    # C order, as the pivot table's: numpy sums a row of a column-major copy in another order,
+    # so the seed means would differ in their last bits.
+    return matrix if complete.all() else np.ascontiguousarray(matrix[:, complete])
 
 
 def sweep_levels(episodes: pd.DataFrame, sweep: dict[str, Any] | None, condition: str) -> list:

@@ -143,3 +143,53 @@ def test_margins_failures_and_behaviour(run):
     beh = tables.behaviour_table(run.episodes, reps=100)
     assert len(beh) == 4 * len(tables.BEHAVIOUR)
     assert ((beh["low"] <= beh["mean"] + 1e-12) & (beh["mean"] <= beh["high"] + 1e-12)).all()
+
+
+def _pivoted(cell: pd.DataFrame, value: str) -> np.ndarray:
+    """What seed_episode_matrix computed before its numpy path: pandas' pivot table."""
+    wide = cell.pivot_table(index="train_seed", columns="episode", values=value, aggfunc="mean")
+    return wide.dropna(axis=1).to_numpy(dtype=float)
+
+
+@pytest.mark.parametrize("kind", ["float", "int", "bool"])
+@pytest.mark.parametrize("shape", ["complete", "missing", "repeated", "nan", "one_row"])
+def test_seed_episode_matrix_equals_the_pivot_table(kind, shape):
+    rng = np.random.default_rng([len(kind), len(shape)])
+    seeds, episodes = rng.permutation(5) * 7, rng.permutation(6) + 3
+    frame = pd.DataFrame(
+        [(s, e) for s in seeds for e in episodes], columns=["train_seed", "episode"]
+    ).sample(frac=1.0, random_state=1)
+    values = {
+        "float": rng.normal(100, 50, len(frame)),
+        "int": rng.integers(0, 500, len(frame)),
+        "bool": rng.random(len(frame)) < 0.5,
+    }[kind]
+    frame["v"] = values
+    if shape == "missing":
+        frame = frame.drop(frame.index[[0, 5, 9]])
+    elif shape == "repeated":
+        frame = pd.concat([frame, frame.iloc[:4].assign(v=frame["v"].iloc[4:8].to_numpy())])
+    elif shape == "nan" and kind == "float":
+        frame.loc[frame.index[[2, 3]], "v"] = np.nan
+    elif shape == "one_row":
+        frame = frame.iloc[:1]
+    expected = _pivoted(frame, "v")
+    got = tables.seed_episode_matrix(frame, "v")
+    assert got.dtype == expected.dtype == np.float64
+    np.testing.assert_array_equal(got, expected)  # NaN-free, so bit for bit
+    # the same layout too: a row mean of a column-major copy sums in another order
+    assert got.flags["C_CONTIGUOUS"]
+    assert got.mean(axis=1).tobytes() == expected.mean(axis=1).tobytes()
+    has_nan = shape == "nan" and kind == "float"
+    numpy_path = shape != "repeated" and not has_nan
+    assert (tables._unique_pairs_matrix(frame, "v") is not None) == numpy_path
+
+
+def test_seed_episode_matrix_of_a_runner_cell_takes_the_numpy_path(run):
+    episodes = run.episodes
+    cell = episodes[(episodes["condition"] == NOMINAL)]
+    cell = cell[cell["agent"] == cell["agent"].iloc[0]]
+    matrix = tables._unique_pairs_matrix(cell, "return")
+    assert matrix is not None
+    np.testing.assert_array_equal(matrix, _pivoted(cell, "return"))
+    assert matrix.flags["C_CONTIGUOUS"]
