@@ -43,8 +43,11 @@ def seed_episode_matrix(cell: pd.DataFrame, value: str = "return") -> np.ndarray
     same numbers (the mean of one value is the value) in the same C-ordered layout, in about a
     tenth of the time."""
     matrix = _unique_pairs_matrix(cell, value)
-    if matrix is not None:
-        return matrix
+    return _pivot_matrix(cell, value) if matrix is None else matrix
+
+
+def _pivot_matrix(cell: pd.DataFrame, value: str) -> np.ndarray:
+    """:func:`seed_episode_matrix` by pandas' pivot table, for any cell."""
     wide = cell.pivot_table(index="train_seed", columns="episode", values=value, aggfunc="mean")
     return wide.dropna(axis=1).to_numpy(dtype=float)
 
@@ -56,7 +59,7 @@ def _unique_pairs_matrix(cell: pd.DataFrame, value: str) -> np.ndarray | None:
     values = cell[value].to_numpy()
     if not len(values) or seeds.dtype.kind not in "iu" or episodes.dtype.kind not in "iu":
         return None
-    if values.dtype.kind not in "biuf":
+    if values.dtype.kind not in "biuf":  # the pivot table's business (or its error)
         return None
     values = values.astype(float)
     if np.isnan(values).any():
@@ -65,9 +68,10 @@ def _unique_pairs_matrix(cell: pd.DataFrame, value: str) -> np.ndarray | None:
     episode_values, columns = np.unique(episodes, return_inverse=True)
     matrix = np.full((len(seed_values), len(episode_values)), np.nan)
     matrix[rows, columns] = values
-    if np.count_nonzero(~np.isnan(matrix)) != len(values):  # some pair repeats
+    present = ~np.isnan(matrix)
+    if np.count_nonzero(present) != len(values):  # some pair repeats
         return None
-    complete = ~np.isnan(matrix).any(axis=0)
+    complete = present.all(axis=0)
     # C order, as the pivot table's: numpy sums a row of a column-major copy in another order,
     # so the seed means would differ in their last bits.
     return matrix if complete.all() else np.ascontiguousarray(matrix[:, complete])

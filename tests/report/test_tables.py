@@ -145,12 +145,6 @@ def test_margins_failures_and_behaviour(run):
     assert ((beh["low"] <= beh["mean"] + 1e-12) & (beh["mean"] <= beh["high"] + 1e-12)).all()
 
 
-def _pivoted(cell: pd.DataFrame, value: str) -> np.ndarray:
-    """What seed_episode_matrix computed before its numpy path: pandas' pivot table."""
-    wide = cell.pivot_table(index="train_seed", columns="episode", values=value, aggfunc="mean")
-    return wide.dropna(axis=1).to_numpy(dtype=float)
-
-
 @pytest.mark.parametrize("kind", ["float", "int", "bool"])
 @pytest.mark.parametrize("shape", ["complete", "missing", "repeated", "nan", "one_row"])
 def test_seed_episode_matrix_equals_the_pivot_table(kind, shape):
@@ -173,7 +167,7 @@ def test_seed_episode_matrix_equals_the_pivot_table(kind, shape):
         frame.loc[frame.index[[2, 3]], "v"] = np.nan
     elif shape == "one_row":
         frame = frame.iloc[:1]
-    expected = _pivoted(frame, "v")
+    expected = tables._pivot_matrix(frame, "v")
     got = tables.seed_episode_matrix(frame, "v")
     assert got.dtype == expected.dtype == np.float64
     np.testing.assert_array_equal(got, expected)  # NaN-free, so bit for bit
@@ -191,5 +185,5 @@ def test_seed_episode_matrix_of_a_runner_cell_takes_the_numpy_path(run):
     cell = cell[cell["agent"] == cell["agent"].iloc[0]]
     matrix = tables._unique_pairs_matrix(cell, "return")
     assert matrix is not None
-    np.testing.assert_array_equal(matrix, _pivoted(cell, "return"))
+    np.testing.assert_array_equal(matrix, tables._pivot_matrix(cell, "return"))
     assert matrix.flags["C_CONTIGUOUS"]
