@@ -15,6 +15,7 @@ from benchmarks.harness import emit, machine_info
 BENCHMARKS: dict[str, str] = {
     "env_step": "benchmarks.env_step",
     "perturbed_env": "benchmarks.perturbed_env",
+    "perturbation_floor": "benchmarks.perturbation_floor",
     "eval_grid": "benchmarks.eval_grid",
     "reinforce_grid": "benchmarks.reinforce_grid",
     "sb3_overhead": "benchmarks.sb3_overhead",

@@ -69,3 +69,55 @@ def test_long_benchmarks_run_only_when_named_or_with_all(monkeypatch):
     imported.clear()
     entry.main(["competent_seed"])
     assert imported == ["benchmarks.competent_seed"]
+
+
+def test_perturbation_floor_splits_the_layers_cost_and_leaves_the_env_as_it_was(capsys):
+    import gymnasium as gym
+    import numpy as np
+
+    from benchmarks import perturbation_floor as floor
+    from robustlab.wrappers import apply_perturbations, fused
+
+    (row,) = main(["perturbation_floor", "--quick"])
+    assert row["name"] == "perturbation_floor" and row["goal"] is None and row["met"] is None
+    assert set(row["stages"]) == {"noise", "delay", "drift", "step_count"}
+    assert row["quiet_steps"]["bare_step"] > 0 and row["quiet_steps"]["perturbed_step"] > 0
+    assert row["stages_total"] == pytest.approx(sum(row["stages"].values()), abs=0.11)
+    assert row["layers"] == pytest.approx(row["perturbed_step"] - row["bare_step"], abs=0.11)
+    assert row["compiled_layers"] == pytest.approx(
+        row["stages_total"] + row["bookkeeping"], abs=0.11
+    )
+    assert row["layers"] == pytest.approx(
+        row["compiled_layers"] + row["python_and_dispatch"], abs=0.11
+    )
+    # The stages run on copies: timing them leaves every layer's state as it was.
+    envs = apply_perturbations(
+        gym.make_vec(floor.ENV_ID, num_envs=8, vectorization_mode="vector_entry_point"),
+        floor.PERTURBATIONS,
+    )
+    envs.reset(seed=3)
+    envs.step(np.zeros((8, 1), np.float32))
+    stack = fused.plan(envs)
+
+    def arrays(value, path=""):  # a kernel's arrays, in its dicts and objects (delay line)
+        if isinstance(value, np.ndarray):
+            yield path, value
+        elif isinstance(value, dict):
+            for key, item in value.items():
+                yield from arrays(item, f"{path}[{key!r}]")
+        elif hasattr(value, "__dict__") and path.count(".") < 2:
+            for key, item in vars(value).items():
+                yield from arrays(item, f"{path}.{key}")
+
+    def snapshot():
+        kernels = [layer.kernel for layer in stack.layers]
+        return {path: v.copy() for k in kernels for path, v in arrays(k, k.name)}
+
+    before = snapshot()
+    assert any(p.endswith(".line.buffer") for p in before) and any("base[" in p for p in before)
+    for function, args in floor._stage_calls(stack).values():
+        floor._compiled_us(function, args, 3)
+    after = snapshot()
+    assert after.keys() == before.keys()
+    for path, value in before.items():
+        assert np.array_equal(after[path], value, equal_nan=True), path
