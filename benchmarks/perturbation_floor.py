@@ -11,8 +11,8 @@ N = 4096 with its feedback policy, one process times, all in µs a step:
 - ``stages``: each layer's compiled maths alone on the same state (copies): the noise
   (:func:`~robustlab.wrappers.sensor.add_noise`), the delay line
   (:func:`~robustlab.wrappers.latency.delay_rows`), the drift's ramp
-  (:func:`~robustlab.wrappers.fused.drift_slots`) and the three layers' step counts
-  (:func:`~robustlab.wrappers.fused.count_step`, three times the one timed).
+  (:func:`~robustlab.wrappers.fused.drift_slots`, the stack's schedule kind) and the layers'
+  step counts (:func:`~robustlab.wrappers.fused.count_step`, once per layer the one timed).
 
 Compiled calls are timed less a no-op compiled function called with the same arguments
 (numba's dispatch). Derived: ``layers`` = perturbed − bare step; ``compiled_layers`` = fused −
@@ -41,7 +41,6 @@ from benchmarks.perturbed_env import ENV_ID, PERTURBATIONS, _actions
 from robustlab.envs import compiled
 from robustlab.streams import NORMAL_TABLE
 from robustlab.wrappers import apply_perturbations, fused, latency, sensor
-from robustlab.wrappers.plant import RAMP
 
 
 @numba.njit
@@ -97,7 +96,8 @@ def _captured_call(name: str) -> Iterator[dict[str, tuple]]:
 
 
 def _quiet_step_arguments(envs: gym.vector.VectorEnv, seed: int) -> tuple:
-    """Copies of ``fused_step``'s arguments in a step without resets, and the stack."""
+    """Copies of ``fused_step``'s arguments in the fourth step after a reset (the caller checks
+    that no slot resets in it)."""
     rng = np.random.default_rng(seed)
     obs, _ = envs.reset(seed=seed)
     for _ in range(3):
@@ -130,7 +130,8 @@ def _stage_calls(stack: fused.FusedStack) -> dict[str, tuple[Callable, tuple]]:
         ),
         "drift": (
             fused.kernels().drift_slots,
-            (RAMP, bool(drift.schedules[name].relative), drift.packed, 0, drift.elapsed.copy(),
+            (drift.kinds[name], bool(drift.schedules[name].relative), drift.packed, 0,
+             drift.elapsed.copy(),
              drift.time_step, resetting, False, drift.base[name].copy(), np.empty(n)),
         ),
         "step_count": (fused.kernels().count_step, (drift.elapsed.copy(), resetting, False)),
@@ -169,7 +170,7 @@ def measure(num_envs: int, steps: int, calls: int, repeats: int) -> dict[str, An
             samples.setdefault(key, []).append(_compiled_us(function, args, calls))
     us = {key: statistics.median(values) for key, values in samples.items()}
     stage_us = {key: us[key] for key in stages}
-    stage_us["step_count"] *= 3  # every layer counts its steps
+    stage_us["step_count"] *= len(stack.layers)  # every layer counts its steps
     stage_total = sum(stage_us.values())
     bare, layers = us["bare_step"], us["perturbed_step"] - us["bare_step"]
     compiled_layers = us["fused_step"] - us["vector_step"]
